@@ -76,6 +76,8 @@ def held_out_views(train_c2w: np.ndarray, n_views: int, cfg: CameraPathConfig,
                    rng: np.random.Generator) -> np.ndarray:
     """c2w [n_views, 4, 4] at other viewpoints: azimuth 60-300 deg away from the train camera of
     the same timestamp (`train_c2w` holds those), elevation anywhere in the band."""
+    if n_views == 0:
+        return np.zeros((0, 4, 4))
     eyes = train_c2w[:, :3, 3]
     base_az = np.arctan2(eyes[:, 1], eyes[:, 0])
     azimuth = base_az + rng.uniform(np.radians(60), np.radians(300), size=n_views)

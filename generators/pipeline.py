@@ -67,6 +67,7 @@ def build_sequence(out_dir: Path, cfg: BuildConfig, object_name: str | None = No
                    partnet_dir: Path | None = None, progress: bool = True) -> Path:
     """Build one sequence into `out_dir` (which must not exist yet); returns out_dir."""
     out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.partial-", dir=out_dir.parent))
     try:
         _build_into(tmp, cfg, object_name, partnet_dir, progress)

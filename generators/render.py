@@ -62,6 +62,7 @@ class Renderer:
         self.scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[0.35, 0.35, 0.35])
         self.part_nodes = [[self.scene.add(pyrender.Mesh.from_trimesh(m, smooth=False)) for m in meshes]
                            for meshes in part_meshes]
+        self._seg_map = {node: (255, 255, 255) for nodes in self.part_nodes for node in nodes}
         self.camera = self.scene.add(pyrender.PerspectiveCamera(yfov=yfov, aspectRatio=width / height,
                                                                 znear=znear, zfar=zfar))
         # a head light plus a fixed key light from above: faces of every orientation stay readable
@@ -79,8 +80,11 @@ class Renderer:
         self.scene.set_pose(self.camera, c2w)
         self.scene.set_pose(self.head_light, c2w)
         colour, depth = self._gl.render(self.scene, flags=self._pr.RenderFlags.RGBA)
+        # The colour pass is multisampled, so its alpha is fractional coverage at edges; the
+        # segmentation pass renders without multisampling, i.e. exact pixel-centre coverage.
+        seg, _ = self._gl.render(self.scene, flags=self._pr.RenderFlags.SEG, seg_node_map=self._seg_map)
         rgba = colour.copy()
-        rgba[..., 3] = np.where(depth > 0, 255, 0).astype(np.uint8)
+        rgba[..., 3] = np.where(seg[..., 0] > 0, 255, 0).astype(np.uint8)
         return rgba, depth.astype(np.float32)
 
     def close(self):

@@ -1,0 +1,41 @@
+# DynPrim-Bench. `make demo` and `make test` each set up ./.venv first.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+DATA   ?= data
+DEMO_OBJECT ?= door
+
+.PHONY: setup demo test dataset bench clean
+
+setup: $(VENV)/.installed
+
+$(VENV)/.installed: pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	@# Offscreen GL: EGL (libEGL + Mesa) is normally present; install it only when missing and root.
+	@if ! ldconfig -p 2>/dev/null | grep -q 'libEGL.so.1'; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libegl1 libgl1-mesa-dri libgles2 >/dev/null; \
+	  else echo "warning: libEGL not found; rendering needs libegl1 + libgl1-mesa-dri (or OSMesa, see README)"; fi; \
+	fi
+	@# torch first and explicitly: a bare `torch` requirement would pull a multi-GB CUDA build.
+	@$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/pip install -q torch==2.13.0
+	$(BIN)/pip install -q -e '.[dev]'
+	@touch $@
+
+demo: setup
+	$(BIN)/python -m generators.build --object $(DEMO_OBJECT) --frames 60 --resolution 200 --test-views 6 --out $(DATA)/demo
+	$(BIN)/python -m dynprim_bench.evaluate -m method=static,rigid,dprism object=$(DEMO_OBJECT) data_dir=$(DATA)/demo results_dir=results/demo
+	$(BIN)/python -m dynprim_bench.leaderboard results_dir=results/demo
+
+test: setup
+	$(BIN)/python -m pytest
+
+dataset: setup
+	$(BIN)/python -m generators.build --object all --out $(DATA)
+
+bench: setup
+	$(BIN)/python benchmarks/generate.py
+	$(BIN)/python benchmarks/evaluate.py
+
+clean:
+	rm -rf $(VENV) *.egg-info .pytest_cache
