@@ -3,51 +3,24 @@ dtype and range and raise on bad data rather than clipping; each writes to a tem
 renames, so a file is either complete or absent."""
 from __future__ import annotations
 
-import json
-import os
 from pathlib import Path
 
 import imageio.v3 as iio
 import numpy as np
 import trimesh
 
+from dynprim_bench.io import atomic_write, write_json  # noqa: F401  (re-exported)
+
 DEPTH_SCALE = 1000.0  # depth PNG value = depth * DEPTH_SCALE (uint16), 0 = no surface
 
 
-class _NumpyEncoder(json.JSONEncoder):
-    def default(self, o):
-        if isinstance(o, np.ndarray):
-            return o.tolist()
-        if isinstance(o, np.generic):
-            return o.item()
-        if isinstance(o, Path):
-            return str(o)
-        return super().default(o)
-
-
-def _atomic(path: Path, write) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
-
-
-def write_json(data, path) -> Path:
-    text = json.dumps(data, indent=2, sort_keys=True, cls=_NumpyEncoder, allow_nan=False) + "\n"
-    return _atomic(path, lambda p: Path(p).write_text(text))
 
 
 def write_rgba(image: np.ndarray, path) -> Path:
     """RGBA uint8 [H, W, 4] PNG."""
     if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 4:
         raise ValueError(f"{path}: expected uint8 [H, W, 4], got {image.dtype} {image.shape}")
-    return _atomic(path, lambda p: iio.imwrite(p, image, extension=".png"))
+    return atomic_write(path, lambda p: iio.imwrite(p, image, extension=".png"))
 
 
 def write_depth(depth: np.ndarray, path) -> Path:
@@ -57,7 +30,7 @@ def write_depth(depth: np.ndarray, path) -> Path:
     scaled = np.round(depth * DEPTH_SCALE)
     if scaled.max(initial=0) > np.iinfo(np.uint16).max:
         raise ValueError(f"{path}: depth {depth.max():.2f} beyond the uint16 range at scale {DEPTH_SCALE}")
-    return _atomic(path, lambda p: iio.imwrite(p, scaled.astype(np.uint16), extension=".png"))
+    return atomic_write(path, lambda p: iio.imwrite(p, scaled.astype(np.uint16), extension=".png"))
 
 
 def write_mesh(vertices: np.ndarray, faces: np.ndarray, path) -> Path:
@@ -68,7 +41,7 @@ def write_mesh(vertices: np.ndarray, faces: np.ndarray, path) -> Path:
         raise ValueError(f"{path}: face index out of range")
     mesh = trimesh.Trimesh(vertices, faces, process=False)
     suffix = Path(path).suffix.lower()
-    return _atomic(path, lambda p: mesh.export(p, file_type=suffix[1:]))
+    return atomic_write(path, lambda p: mesh.export(p, file_type=suffix[1:]))
 
 
 def write_points(points: np.ndarray, colours: np.ndarray, path) -> Path:
@@ -76,11 +49,11 @@ def write_points(points: np.ndarray, colours: np.ndarray, path) -> Path:
     if colours.dtype != np.uint8:
         raise ValueError(f"{path}: colours must be uint8")
     cloud = trimesh.PointCloud(points, colors=colours)
-    return _atomic(path, lambda p: cloud.export(p, file_type="ply"))
+    return atomic_write(path, lambda p: cloud.export(p, file_type="ply"))
 
 
 def write_npz(path, **arrays) -> Path:
-    return _atomic(path, lambda p: np.savez_compressed(open(p, "wb"), **arrays))
+    return atomic_write(path, lambda p: np.savez_compressed(open(p, "wb"), **arrays))
 
 
 def write_transforms(path, camera_angle_x: float, file_paths: list[str], times: np.ndarray,
@@ -97,4 +70,4 @@ def write_transforms(path, camera_angle_x: float, file_paths: list[str], times: 
 
 
 def write_gif(frames: list[np.ndarray], path, fps: float = 12.0) -> Path:
-    return _atomic(path, lambda p: iio.imwrite(p, np.stack(frames), extension=".gif", duration=1000 / fps, loop=0))
+    return atomic_write(path, lambda p: iio.imwrite(p, np.stack(frames), extension=".gif", duration=1000 / fps, loop=0))

@@ -1,0 +1,1 @@
+"""Built-in baselines and adapters for other methods' outputs."""

@@ -1,0 +1,186 @@
+"""Score a method on sequences of the Dynamic Primitive Dataset.
+
+    python -m dynprim_bench.evaluate method=rigid object=door
+    python -m dynprim_bench.evaluate method=dprism object=all metrics=[tracking,mesh]
+    python -m dynprim_bench.evaluate -m method=static,rigid object=door,pliers   # joblib multirun
+
+Writes results/<method>/<object>/{metrics.json, per_frame.csv, per_frame.png}.
+"""
+from __future__ import annotations
+
+import platform
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import hydra
+import numpy as np
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, OmegaConf
+
+from . import SCHEMA_VERSION, __version__
+from .adapters import available_methods, make_method, method_class
+from .errors import BenchmarkError, UnknownMethodError
+from .harness import MeshConfig, RenderConfig, TrackingConfig, evaluate
+from .io import save_figure, write_csv, write_json
+from .sequence import load_sequence
+
+OBJECTS = ("rubiks_cube", "treasure_box", "door", "pliers", "folding_chair", "sunglasses")
+
+
+@dataclass
+class EvaluateConfig:
+    defaults: list = field(default_factory=lambda: [
+        {"method": "oracle"}, "_self_",
+        {"override hydra/launcher": "joblib"},
+        {"override hydra/job_logging": "disabled"}, {"override hydra/hydra_logging": "disabled"}])
+    method: Any = MISSING  # chosen from the method group: method=<name> [method.<option>=...]
+    object: str = "door"  # an object name, a folder name under data_dir, or "all"
+    data_dir: str = "data"
+    results_dir: str = "results"
+    work_dir: str = "runs"  # methods keep checkpoints / caches in <work_dir>/<method>/<object>
+    metrics: list = field(default_factory=lambda: ["tracking", "mesh", "render"])
+    seed: int = 0  # the sampling seed of every metric (and the method's, unless it sets its own)
+    progress: bool = True
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    mesh: MeshConfig = field(default_factory=MeshConfig)
+    render: RenderConfig = field(default_factory=RenderConfig)
+    hydra: Any = field(default_factory=lambda: {
+        "run": {"dir": "."}, "output_subdir": None,
+        "sweep": {"dir": "outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}", "subdir": "${hydra.job.num}"}})
+
+
+def _register_configs() -> None:
+    cs = ConfigStore.instance()
+    cs.store(name="evaluate", node=EvaluateConfig)
+    for name in available_methods():
+        try:
+            defaults = dict(getattr(method_class(name), "default_options", {}))
+        except BenchmarkError:
+            defaults = {}
+        cs.store(group="method", name=name, node={"name": name, **defaults})
+
+
+def _check_methods_in_argv(argv: list[str]) -> None:
+    known = set(available_methods())
+    for arg in argv:
+        if arg.startswith("method="):
+            for name in arg.split("=", 1)[1].split(","):
+                if name not in known:
+                    make_method(name)  # raises UnknownMethodError with suggestions
+
+
+def versions() -> dict:
+    import scipy
+    import trimesh
+
+    out = {"dynprim_bench": __version__, "python": platform.python_version(), "numpy": np.__version__,
+           "scipy": scipy.__version__, "trimesh": trimesh.__version__}
+    try:
+        import torch
+        out["torch"] = torch.__version__
+    except ImportError:
+        pass
+    return out
+
+
+def resolve_objects(data_dir: Path, obj: str) -> list[str]:
+    if obj == "all":
+        found = [o for o in OBJECTS if (data_dir / o).is_dir()]
+        if not found:
+            raise BenchmarkError(f"{data_dir}: holds none of {', '.join(OBJECTS)} "
+                                 "(build them with python -m generators.build --object all)")
+        return found
+    return [obj]
+
+
+def run_one(cfg, method_name: str, obj: str) -> dict:
+    seq = load_sequence(Path(cfg.data_dir) / obj)
+    options = {k: v for k, v in OmegaConf.to_container(cfg.method, resolve=True).items() if k != "name"}
+    options.setdefault("seed", cfg.seed)
+    method = make_method(method_name, **options)
+    work = Path(cfg.work_dir) / method_name / obj
+    start = time.perf_counter()
+    method.fit(seq, work)
+    fit_seconds = time.perf_counter() - start
+    tracking_cfg = TrackingConfig(**{**OmegaConf.to_container(cfg.tracking), "seed": cfg.seed})
+    mesh_cfg = MeshConfig(**{**OmegaConf.to_container(cfg.mesh), "seed": cfg.seed})
+    result = evaluate(seq, method, list(cfg.metrics), tracking_cfg, mesh_cfg,
+                      RenderConfig(**OmegaConf.to_container(cfg.render)), progress=cfg.progress)
+    out = Path(cfg.results_dir) / method_name / obj
+    record = {
+        "schema_version": SCHEMA_VERSION, "method": method_name, "object": obj,
+        "metrics": result.metrics, "not_applicable": result.not_applicable, **result.extra,
+        "config": {"method": options, "metrics": list(cfg.metrics), "seed": cfg.seed,
+                   "tracking": asdict(tracking_cfg), "mesh": asdict(mesh_cfg),
+                   "render": OmegaConf.to_container(cfg.render)},
+        "sequence": {"root": str(seq.root), "frames": len(seq.times), "seed": seq.meta.get("seed"),
+                     "generator_version": seq.meta.get("generator_version")},
+        "method_info": method.info(), "versions": versions(),
+        "seconds": {"fit": round(fit_seconds, 3), **result.seconds},
+    }
+    write_json(record, out / "metrics.json", nan_as_null=True)
+    if result.per_frame:
+        import pandas as pd
+
+        table = pd.DataFrame({"frame": np.arange(len(seq.times)), "time": seq.times, **result.per_frame})
+        write_csv(table, out / "per_frame.csv")
+        _plot_per_frame(table, f"{method_name} on {obj}", out / "per_frame.png")
+    return record
+
+
+def _plot_per_frame(table, title: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = [c for c in ("EPE", "CD_d_1e-3", "EMD_d") if c in table]
+    fig, axes = plt.subplots(len(cols), 1, figsize=(7, 2.2 * len(cols)), sharex=True, squeeze=False)
+    for ax, col in zip(axes[:, 0], cols):
+        valid = table[col].notna()
+        ax.plot(table["time"][valid], table[col][valid], lw=1.2)
+        ax.set_ylabel(col)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("time")
+    axes[0, 0].set_title(title)
+    save_figure(fig, path)
+    plt.close(fig)
+
+
+def _summary(record: dict) -> str:
+    parts = [f"{k}={v:.4g}" if isinstance(v, float) else f"{k}=n/a" for k, v in sorted(record["metrics"].items())]
+    return f"{record['method']} / {record['object']}: " + " ".join(parts)
+
+
+def fail(message: str) -> None:
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+@hydra.main(version_base=None, config_name="evaluate")
+def _main(cfg) -> None:
+    method_name = cfg.method.name
+    try:
+        objects = resolve_objects(Path(cfg.data_dir), cfg.object)
+        for obj in objects:
+            record = run_one(cfg, method_name, obj)
+            print(_summary(record))
+            print(f"  -> {Path(cfg.results_dir) / method_name / obj / 'metrics.json'}")
+    except BenchmarkError as exc:
+        fail(str(exc))
+
+
+def main() -> None:
+    try:
+        _check_methods_in_argv(sys.argv[1:])
+    except UnknownMethodError as exc:
+        fail(str(exc))
+    _register_configs()
+    _main()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,76 @@
+"""Dynamic Chamfer (CD_d) and Earth Mover's (EMD_d) distances, per frame.
+
+The per-frame values are averaged over frames by the harness. Conventions follow DG-Mesh's
+released `mesh_evaluation.py` (the source of the compared numbers) unless stated.
+"""
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+from scipy.optimize import linear_sum_assignment
+from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
+
+from ..errors import InconsistentTopologyError
+
+
+def chamfer_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """0.5 * (mean_{x in a} min_{y in b} ||x - y||^2 + mean_{y in b} min_{x in a} ||x - y||^2).
+
+    a [N, 3], b [M, 3]; squared L2, symmetric, scene units^2, lower is better. This is DG-Mesh's
+    formula (chamferdist with point_reduction="mean", both directions, halved). Identical sets give 0.
+    """
+    if len(a) == 0 or len(b) == 0:
+        raise ValueError("chamfer_distance of an empty point set")
+    d_ab, _ = cKDTree(b).query(a)
+    d_ba, _ = cKDTree(a).query(b)
+    return float(0.5 * (np.mean(d_ab ** 2) + np.mean(d_ba ** 2)))
+
+
+def earth_movers_distance(a: np.ndarray, b: np.ndarray, solver: str = "lsa") -> float:
+    """Exact EMD between two equal-size point sets with uniform weights: the mean Euclidean
+    (unsquared) distance of the optimal one-to-one matching, scene units, lower is better.
+
+    a, b [M, 3]. With uniform weights and equal sizes the optimal transport plan is a permutation,
+    so the assignment problem is exact: solver "lsa" (scipy's linear_sum_assignment) and "pot"
+    (POT's network simplex `ot.emd`) give the same value; "lsa" is ~3x faster. A permutation of
+    `a` as `b` gives exactly 0.
+    """
+    if a.shape != b.shape:
+        raise ValueError(f"EMD needs equal-size sets, got {a.shape} and {b.shape}")
+    cost = cdist(a, b)
+    if solver == "lsa":
+        rows, cols = linear_sum_assignment(cost)
+        return float(cost[rows, cols].mean())
+    if solver == "pot":
+        import ot
+
+        w = np.full(len(a), 1.0 / len(a))
+        return float(np.sum(ot.emd(w, w, cost) * cost))
+    raise ValueError(f"unknown EMD solver {solver!r} (lsa or pot)")
+
+
+def surface_points(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int) -> np.ndarray:
+    """n area-weighted surface samples [n, 3] of one mesh (trimesh, integer seed)."""
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    points, _ = trimesh.sample.sample_surface(mesh, n, seed=seed)
+    return np.asarray(points)
+
+
+def check_consistent(vertices: np.ndarray | list, faces: np.ndarray | list, what: str) -> None:
+    """Raise InconsistentTopologyError unless every frame has the same vertex count and faces.
+    vertices: [T, V, 3] array (consistent by construction) or a list of per-frame arrays;
+    faces: [F, 3] (shared) or a list of per-frame face arrays."""
+    if isinstance(faces, list):
+        first = np.asarray(faces[0])
+        for i, f in enumerate(faces[1:], 1):
+            if np.shape(f) != first.shape or not np.array_equal(f, first):
+                raise InconsistentTopologyError(
+                    f"{what}: faces of frame {i} differ from frame 0, so it is not a consistent mesh "
+                    "sequence and is not scored on CD_d / EMD_d")
+    if isinstance(vertices, list):
+        counts = {len(v) for v in vertices}
+        if len(counts) > 1:
+            raise InconsistentTopologyError(
+                f"{what}: vertex count changes across frames ({sorted(counts)[:4]}...), so it is not a "
+                "consistent mesh sequence and is not scored on CD_d / EMD_d")

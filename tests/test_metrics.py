@@ -1,0 +1,106 @@
+import numpy as np
+import pytest
+import trimesh
+
+from dynprim_bench.errors import InconsistentTopologyError
+from dynprim_bench.metrics import geometry, image, tracking
+from dynprim_bench.metrics.lpips import load_lpips
+
+
+def test_constant_offset_gives_epe_of_its_length_and_step_deltas():
+    rng = np.random.default_rng(0)
+    gt = rng.normal(size=(5, 100, 3))
+    d = np.array([0.03, 0.04, 0.0])  # |d| = 0.05
+    err = tracking.tracking_errors(gt + d, gt)
+    assert tracking.epe(err) == pytest.approx(0.05, abs=1e-12)
+    assert tracking.delta_3d(err, 0.05 + 1e-9) == 1.0
+    assert tracking.delta_3d(err, 0.05 - 1e-9) == 0.0
+    np.testing.assert_allclose(tracking.per_frame_epe(err), np.full(5, 0.05))
+
+
+def test_delta_counts_pairs_strictly_below_threshold():
+    err = np.array([[0.0, 0.05, 0.099, 0.1], [0.2, 0.01, 0.1, 0.5]])
+    assert tracking.delta_3d(err, 0.05) == pytest.approx(2 / 8)
+    assert tracking.delta_3d(err, 0.10) == pytest.approx(4 / 8)
+    assert tracking.epe(err) == pytest.approx(err.mean())
+
+
+def test_per_part_epe():
+    err = np.array([[1.0, 2.0, 3.0], [3.0, 2.0, 5.0]])
+    out = tracking.per_part_epe(err, np.array([0, 1, 0]), 3)
+    np.testing.assert_allclose(out[:2], [3.0, 2.0])
+    assert np.isnan(out[2])
+
+
+def test_barycentric_samples_lie_on_the_mesh_and_follow_it():
+    mesh = trimesh.creation.box()
+    fi, bary = tracking.sample_surface(mesh.vertices, mesh.faces, 500, seed=3)
+    pts = tracking.points_on_mesh(mesh.vertices, mesh.faces, fi, bary)
+    assert np.abs(np.abs(pts).max(axis=1) - 0.5).max() < 1e-12  # on the unit box surface
+    fi2, bary2 = tracking.sample_surface(mesh.vertices, mesh.faces, 500, seed=3)
+    np.testing.assert_array_equal(fi, fi2)  # seeded
+    moved = np.stack([mesh.vertices, mesh.vertices + [1.0, 2.0, 3.0]])
+    np.testing.assert_allclose(tracking.points_on_mesh(moved, mesh.faces, fi, bary)[1], pts + [1, 2, 3])
+
+
+def test_chamfer_on_hand_computed_sets():
+    a = np.array([[0.0, 0.0, 0.0]])
+    b = np.array([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0]])
+    # a->b: min(1, 4) = 1; b->a: mean(1, 4) = 2.5; CD = 0.5 * (1 + 2.5)
+    assert geometry.chamfer_distance(a, b) == pytest.approx(1.75)
+    assert geometry.chamfer_distance(b, a) == pytest.approx(1.75)
+    assert geometry.chamfer_distance(b, b) == 0.0
+
+
+@pytest.mark.parametrize("solver", ["lsa", "pot"])
+def test_emd_on_hand_computed_sets(solver):
+    a = np.array([[0.0, 0, 0], [1.0, 0, 0]])
+    b = np.array([[1.0, 1, 0], [0.0, 1, 0]])
+    assert geometry.earth_movers_distance(a, b, solver) == pytest.approx(1.0)
+    rng = np.random.default_rng(1)
+    pts = rng.normal(size=(64, 3))
+    assert geometry.earth_movers_distance(pts, pts[rng.permutation(64)], solver) == pytest.approx(0.0, abs=1e-12)
+    # a translation by d moves every point by |d|; the matching cannot do better than |d|
+    assert geometry.earth_movers_distance(pts, pts + [0.0, 0.0, 0.01], solver) == pytest.approx(0.01, abs=1e-9)
+
+
+def test_emd_solvers_agree():
+    rng = np.random.default_rng(2)
+    a, b = rng.random((200, 3)), rng.random((200, 3))
+    assert geometry.earth_movers_distance(a, b, "lsa") == pytest.approx(geometry.earth_movers_distance(a, b, "pot"), rel=1e-9)
+
+
+def test_inconsistent_topology_is_named():
+    f = np.array([[0, 1, 2]])
+    with pytest.raises(InconsistentTopologyError, match="faces of frame 1 differ"):
+        geometry.check_consistent([np.zeros((3, 3))] * 2, [f, f[:, ::-1]], "method 'x'")
+    with pytest.raises(InconsistentTopologyError, match="vertex count changes"):
+        geometry.check_consistent([np.zeros((3, 3)), np.zeros((4, 3))], f, "method 'x'")
+
+
+def test_psnr_and_ssim_hand_computed():
+    gt = np.full((32, 32, 3), 0.5)
+    assert image.psnr(gt + 0.1, gt) == pytest.approx(20.0)  # MSE 0.01
+    assert image.psnr(gt, gt) == pytest.approx(100.0)  # capped
+    assert image.ssim(gt, gt) == pytest.approx(1.0)
+    # constant images: SSIM = (2 mu_x mu_y + C1) / (mu_x^2 + mu_y^2 + C1), C1 = (0.01)^2
+    c1 = 0.01 ** 2
+    assert image.ssim(np.full((32, 32, 3), 0.25), gt) == pytest.approx((2 * 0.125 + c1) / (0.25 + 0.0625 + c1), rel=1e-6)
+
+
+def test_lpips_absent_weights_are_reported_not_faked(tmp_path):
+    model, why = load_lpips("alex", tmp_path)
+    assert model is None and "not found" in why and str(tmp_path) in why
+
+
+@pytest.mark.parametrize("backbone", ["alex", "vgg"])
+def test_lpips_identical_zero_and_grows_with_noise(backbone):
+    model, why = load_lpips(backbone)
+    if model is None:
+        pytest.skip(why)
+    rng = np.random.default_rng(0)
+    img = rng.random((64, 64, 3)).astype(np.float32) * 0.5 + 0.25
+    small = np.clip(img + 0.02 * rng.standard_normal(img.shape), 0, 1)
+    large = np.clip(img + 0.2 * rng.standard_normal(img.shape), 0, 1)
+    assert model(img, img) == 0.0
+    assert 0 < model(img, small) < model(img, large)
