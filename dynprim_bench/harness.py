@@ -34,7 +34,7 @@ class MeshConfig:
     cd_samples: int = 20_000  # samples per mesh for the surface variant
     emd_samples: int = 2048  # M samples per mesh for EMD
     emd_stride: int = 1  # score EMD on every k-th frame
-    emd_solver: str = "lsa"  # lsa | pot (both exact, see metrics.geometry)
+    emd_solver: str = "pot"  # pot | lsa (both exact, see metrics.geometry)
     seed: int = 0
     n_jobs: int = -1  # processes for EMD frames (joblib)
 
@@ -110,23 +110,15 @@ def score_meshes(seq: Sequence, method: Method, cfg: MeshConfig, result: Result,
     if faces.ndim != 2 or faces.shape[1] != 3 or faces.min() < 0 or faces.max() >= verts.shape[1]:
         raise PredictionError(f"method {method.name!r}: meshes() faces must be [F, 3] indices into {verts.shape[1]} vertices")
 
-    frames = range(len(seq.times))
-    cds = []
-    for i in tqdm(frames, desc="CD_d", disable=not progress, leave=False):
-        if cfg.variant == "dgmesh":
-            cds.append(geometry.chamfer_distance(verts[i], seq.gt_vertices[i]))
-        elif cfg.variant == "surface":
-            p = geometry.surface_points(verts[i], faces, cfg.cd_samples, cfg.seed)
-            g = geometry.surface_points(seq.gt_vertices[i], seq.gt_faces, cfg.cd_samples, cfg.seed)
-            cds.append(geometry.chamfer_distance(p, g))
-        else:
-            raise ValueError(f"unknown CD variant {cfg.variant!r} (surface or dgmesh)")
-    emd_frames = list(frames)[:: max(1, cfg.emd_stride)]
-
-    pairs = [(geometry.surface_points(verts[i], faces, cfg.emd_samples, cfg.seed),
-              geometry.surface_points(seq.gt_vertices[i], seq.gt_faces, cfg.emd_samples, cfg.seed)) for i in emd_frames]
-    emds = Parallel(n_jobs=cfg.n_jobs)(delayed(geometry.earth_movers_distance)(p, g, cfg.emd_solver)
-                                       for p, g in tqdm(pairs, desc="EMD_d", disable=not progress, leave=False))
+    if cfg.variant not in ("surface", "dgmesh"):
+        raise ValueError(f"unknown CD variant {cfg.variant!r} (surface or dgmesh)")
+    stride = max(1, cfg.emd_stride)
+    jobs = (delayed(_frame_distances)(verts[i], faces, seq.gt_vertices[i], seq.gt_faces, cfg, i % stride == 0)
+            for i in range(len(seq.times)))
+    out = Parallel(n_jobs=cfg.n_jobs)(tqdm(jobs, total=len(seq.times), desc="CD_d/EMD_d", disable=not progress, leave=False))
+    cds = [cd for cd, _ in out]
+    emd_frames = [i for i, (_, emd) in enumerate(out) if emd is not None]
+    emds = [out[i][1] for i in emd_frames]
     result.metrics["CD_d_1e-3"] = float(np.mean(cds) * 1e3)
     result.metrics["EMD_d"] = float(np.mean(emds))
     result.per_frame["CD_d_1e-3"] = np.array(cds) * 1e3
@@ -138,6 +130,20 @@ def score_meshes(seq: Sequence, method: Method, cfg: MeshConfig, result: Result,
                             "emd_solver": {"lsa": "scipy.optimize.linear_sum_assignment (exact)",
                                            "pot": "POT ot.emd network simplex (exact)"}[cfg.emd_solver],
                             "n_vertices": int(verts.shape[1]), "n_faces": int(len(faces))}
+
+
+def _frame_distances(pred_v, pred_f, gt_v, gt_f, cfg: MeshConfig, with_emd: bool) -> tuple[float, float | None]:
+    """CD (and EMD) of one frame; pred and GT are sampled with the same seed, so equal meshes give 0."""
+    if cfg.variant == "dgmesh":
+        cd = geometry.chamfer_distance(pred_v, gt_v)
+    else:
+        cd = geometry.chamfer_distance(geometry.surface_points(pred_v, pred_f, cfg.cd_samples, cfg.seed),
+                                       geometry.surface_points(gt_v, gt_f, cfg.cd_samples, cfg.seed))
+    if not with_emd:
+        return cd, None
+    emd = geometry.earth_movers_distance(geometry.surface_points(pred_v, pred_f, cfg.emd_samples, cfg.seed),
+                                         geometry.surface_points(gt_v, gt_f, cfg.emd_samples, cfg.seed), cfg.emd_solver)
+    return cd, emd
 
 
 def score_renders(seq: Sequence, method: Method, cfg: RenderConfig, result: Result, progress: bool) -> None:
