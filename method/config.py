@@ -1,0 +1,111 @@
+"""D-Prism configuration: one dataclass per component, the paper's per-object settings, and the
+named presets `paper` (the paper's numbers) and `cpu` (fits a 2-core CPU; the default without CUDA)."""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields, replace
+
+import torch
+
+# Paper, supplementary Tab. "Initialization Settings": K / N_gs / s_scene per object.
+PAPER_OBJECTS = {
+    "rubiks_cube": (10, 50_000, 0.4), "treasure_box": (10, 50_000, 0.4), "door": (20, 10_000, 0.2),
+    "pliers": (50, 8_000, 0.1), "folding_chair": (50, 10_000, 0.1), "sunglasses": (25, 10_000, 0.25),
+    "dnerf": (50, 5_000, 0.25),  # the D-NeRF humanoids
+}
+
+
+@dataclass
+class ModelConfig:
+    K: int = 20  # initial primitive count
+    n_gs: int = 10_000  # Gaussians bound to each primitive
+    s_scene: float = 0.2  # multiplies the initial primitive scales
+    ico_level: int = 2  # icosphere subdivisions of each primitive mesh (2: 162 vertices, 320 faces)
+    sh_degree: int = 3
+    deform: bool = True  # False: a learnable pose per primitive per frame instead of the network
+    net_depth: int = 8
+    net_width: int = 256
+    k_pos: int = 10
+    k_time: int = 6
+
+
+@dataclass
+class LossConfig:
+    """Weights from the paper (Implementation Details); L_gs and L_mask have weight 1."""
+
+    ssim: float = 0.2  # L_gs = (1 - ssim) L1 + ssim (1 - SSIM), as 3DGS
+    mask: float = 1.0
+    over: float = 1.0
+    parsi: float = 0.1
+    vol: float = 0.05
+    smooth: float = 1.0
+    trans: float = 0.5
+    back: float = 0.01
+    trans_until: float = 0.3  # L_trans is applied during this fraction of the main stage ("early")
+    over_points: int = 64  # points sampled inside each primitive for L_over
+    silhouette_sigma: float = 1.0  # soft-silhouette edge width, pixels at the training resolution
+
+
+@dataclass
+class TrainConfig:
+    resolution: int = 800  # training image side (images are resized)
+    warmup_iters: int = 5_000  # deformation network frozen
+    main_iters: int = 60_000
+    refine_iters: int = 60_000
+    lr_primitive: float = 1e-3
+    lr_deform: float = 8e-4
+    lr_sh: float = 2.5e-3
+    lr_gaussian: float = 1e-3  # refinement-only Gaussian parameters (before the x0.01 below)
+    refine_lr_scale: float = 0.01
+    control_every: int = 2_000  # adaptive control period (the hook; see method/control.py)
+    ckpt_every: int = 1_000
+    log_every: int = 50
+    background: float = 1.0  # white, as the evaluation composites
+    backend: str = "auto"  # auto | torch | gsplat
+    seed: int = 0
+
+
+@dataclass
+class DPrismConfig:
+    preset: str = "cpu"
+    model: ModelConfig = field(default_factory=ModelConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def preset(name: str, object_name: str | None = None) -> DPrismConfig:
+    """`paper`: the paper's schedule and per-object K / N_gs / s_scene. `cpu`: the same model at
+    low resolution with few Gaussians and iterations (a few minutes per object on 2 cores)."""
+    K, n_gs, s_scene = PAPER_OBJECTS.get(object_name or "", PAPER_OBJECTS["dnerf"])
+    if name == "paper":
+        return DPrismConfig("paper", ModelConfig(K=K, n_gs=n_gs, s_scene=s_scene), LossConfig(), TrainConfig())
+    if name == "cpu":
+        model = ModelConfig(K=K, n_gs=120, s_scene=s_scene, ico_level=1, sh_degree=1, net_width=128)
+        train = TrainConfig(resolution=64, warmup_iters=150, main_iters=1_500, refine_iters=200,
+                            lr_primitive=1e-2, lr_deform=1e-3, lr_sh=1e-2, lr_gaussian=1e-2, refine_lr_scale=0.1,
+                            control_every=250, ckpt_every=250, log_every=25, backend="auto")
+        return DPrismConfig("cpu", model, LossConfig(over_points=32), train)
+    raise ValueError(f"unknown preset {name!r} (paper or cpu)")
+
+
+def default_preset() -> str:
+    return "paper" if torch.cuda.is_available() else "cpu"
+
+
+def apply_overrides(cfg: DPrismConfig, overrides: dict) -> DPrismConfig:
+    """Nested overrides like {"train": {"main_iters": 100}, "model": {"K": 8}}; unknown keys raise."""
+    out = cfg
+    for section, values in overrides.items():
+        if section == "preset":
+            continue
+        current = getattr(out, section, None)
+        if current is None or not isinstance(values, dict):
+            raise ValueError(f"unknown D-Prism config section {section!r} (model, loss, train)")
+        names = {f.name for f in fields(current)}
+        bad = set(values) - names
+        if bad:
+            raise ValueError(f"unknown D-Prism {section} option(s) {sorted(bad)}; known: {sorted(names)}")
+        out = replace(out, **{section: replace(current, **values)})
+    return out

@@ -1,0 +1,83 @@
+"""The D-Prism representation: primitives, bound Gaussians and the deformation (network or, for
+the `deform=false` ablation, a learnable pose per primitive per training frame)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from .config import ModelConfig
+from .deformation import DeformNetwork
+from .gaussians import BoundGaussians
+from .primitives import Primitives
+from .render import Camera, render_gaussians, render_silhouette
+from .rotation import rotation_6d_to_matrix
+
+
+@dataclass
+class Posed:
+    T: torch.Tensor  # [K, 3] observation-space translation
+    rot6d: torch.Tensor  # [K, 6]
+    dT: torch.Tensor  # [K, 3]
+    vertices: torch.Tensor  # [K, V, 3] world vertices
+
+
+class DPrism(nn.Module):
+    def __init__(self, cfg: ModelConfig, motion_range: np.ndarray, n_frames: int, rng: np.random.Generator):
+        super().__init__()
+        self.cfg = cfg
+        self.prims = Primitives.random_init(cfg.K, motion_range, cfg.s_scene, rng, cfg.ico_level)
+        self.gaussians = BoundGaussians(self.prims.faces, cfg.n_gs, cfg.K, cfg.sh_degree, rng, self.prims.ico_vertices)
+        self.deform = DeformNetwork(cfg.net_depth, cfg.net_width, cfg.k_pos, cfg.k_time)
+        self.inverse = DeformNetwork(cfg.net_depth, cfg.net_width, cfg.k_pos, cfg.k_time)
+        self.n_frames = n_frames
+        if not cfg.deform:
+            self.frame_dT = nn.Parameter(torch.zeros(n_frames, cfg.K, 3))
+            self.frame_dR = nn.Parameter(torch.zeros(n_frames, cfg.K, 6))
+
+    def frame_index(self, t: float) -> int:
+        return int(round(float(t) * (self.n_frames - 1)))
+
+    def offsets(self, t: float) -> tuple[torch.Tensor, torch.Tensor]:
+        """(dT [K, 3], dR [K, 6]) at time t."""
+        if not self.cfg.deform:
+            i = min(max(self.frame_index(t), 0), self.n_frames - 1)
+            return self.frame_dT[i], self.frame_dR[i]
+        return self.deform(self.prims.T, torch.tensor(float(t)))
+
+    def pose(self, t: float) -> Posed:
+        dT, dR = self.offsets(t)
+        T, rot6d = self.prims.T + dT, self.prims.rot6d + dR
+        return Posed(T, rot6d, dT, self.prims.world_vertices(T, rot6d))
+
+    def inverse_offset(self, T_obs: torch.Tensor, t: float) -> torch.Tensor:
+        """The inverse network's dT: canonical T = T_obs - dT_back."""
+        return self.inverse(T_obs, torch.tensor(float(t)))[0]
+
+    def primitive_poses(self, t: float) -> torch.Tensor:
+        """Rigid primitive-to-world poses [K, 4, 4] at t."""
+        posed = self.pose(t)
+        M = torch.eye(4).repeat(self.prims.K, 1, 1)
+        M[:, :3, :3] = rotation_6d_to_matrix(posed.rot6d)
+        M[:, :3, 3] = posed.T
+        return M
+
+    def render(self, cam: Camera, t: float, bg: torch.Tensor, refine: bool = False, backend: str = "torch",
+               sigma: float = 1.0, with_mask: bool = True, posed: Posed | None = None):
+        """-> dict(rgb [H, W, 3], alpha [H, W], mask [H, W] (soft silhouette), posed)."""
+        posed = posed or self.pose(t)
+        faces = self.prims.faces
+        centres = self.gaussians.centres(posed.vertices, faces)
+        covs = self.gaussians.covariances(centres, refine)
+        opac = self.prims.opacity[self.gaussians.primitive]
+        colours = self.gaussians.colours(centres, cam.centre)
+        rgb, alpha = render_gaussians(centres, covs, opac, colours, cam, bg, backend)
+        out = {"rgb": rgb, "alpha": alpha, "posed": posed, "centres": centres}
+        if with_mask:
+            K, V = posed.vertices.shape[:2]
+            all_faces = (faces[None] + torch.arange(K)[:, None, None] * V).reshape(-1, 3)
+            face_alpha = self.prims.opacity.repeat_interleave(faces.shape[0])
+            out["mask"] = render_silhouette(posed.vertices.reshape(-1, 3), all_faces, face_alpha, cam, sigma, backend)
+        return out

@@ -1,0 +1,49 @@
+"""Renderers behind one interface: `render_gaussians` (splatting) and `render_silhouette` (soft
+mask of the primitive meshes). Backends: "torch", the pure-PyTorch reference; "cpp", compiled
+C++/OpenMP CPU kernels with the same outputs (falls back to "torch", with one line, where it
+cannot build); "gsplat", gsplat's CUDA rasteriser for the Gaussians. "auto": gsplat on CUDA, else cpp."""
+from __future__ import annotations
+
+import torch
+
+from .camera import Camera
+from .silhouette_torch import soft_silhouette
+from .splat_torch import project_gaussians, rasterize_tiles
+
+__all__ = ["Camera", "render_gaussians", "render_silhouette", "resolve_backend"]
+
+
+def resolve_backend(name: str) -> str:
+    if name == "auto":
+        if torch.cuda.is_available():
+            try:
+                import gsplat  # noqa: F401
+                return "gsplat"
+            except ImportError:
+                pass
+        name = "cpp"
+    if name == "cpp":
+        from . import cpu_ext
+        return "cpp" if cpu_ext.available() else "torch"
+    if name not in ("torch", "gsplat"):
+        raise ValueError(f"unknown render backend {name!r} (auto, torch, cpp, gsplat)")
+    return name
+
+
+def render_gaussians(means, covs, opacities, colours, cam: Camera, bg: torch.Tensor, backend: str = "torch"):
+    """-> rgb [H, W, C], alpha [H, W]."""
+    if backend == "gsplat":
+        from .gsplat_backend import render_gsplat
+        return render_gsplat(means, covs, opacities, colours, cam, bg)
+    if backend == "cpp":
+        from .cpu_ext import rasterize_tiles_cpp
+        return rasterize_tiles_cpp(project_gaussians(means, covs, opacities, colours, cam), cam, bg)
+    return rasterize_tiles(project_gaussians(means, covs, opacities, colours, cam), cam, bg)
+
+
+def render_silhouette(vertices, faces, face_alpha, cam: Camera, sigma: float, backend: str = "torch") -> torch.Tensor:
+    if backend in ("cpp", "gsplat"):
+        from . import cpu_ext
+        if cpu_ext.available():
+            return cpu_ext.soft_silhouette_cpp(vertices, faces, face_alpha, cam, sigma)
+    return soft_silhouette(vertices, faces, face_alpha, cam, sigma)

@@ -1,0 +1,92 @@
+"""Compiled CPU kernels (C++ / OpenMP, `csrc/cpu_kernels.cpp`) wrapped as autograd Functions.
+
+Built once at first use with torch.utils.cpp_extension (cached under TORCH_EXTENSIONS_DIR, default
+~/.cache/torch_extensions; `make setup` triggers the build). Where it cannot build, `available()`
+is False, one line says why, and the renderers use the pure-PyTorch path.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import os
+from pathlib import Path
+
+import torch
+
+from .camera import Camera
+from .silhouette_torch import CUTOFF, _project_faces, face_tile_lists
+from .splat_torch import Projected, tile_lists
+
+log = logging.getLogger(__name__)
+_module = None
+_failed: str | None = None
+
+
+def load():
+    global _module, _failed
+    if _module is not None or _failed is not None:
+        return _module
+    try:
+        from torch.utils.cpp_extension import load as load_ext
+
+        src = Path(__file__).with_name("csrc") / "cpu_kernels.cpp"
+        _module = load_ext("dprism_cpu_kernels", [str(src)], extra_cflags=["-O3", "-fopenmp", "-march=x86-64-v2"]
+                           if os.uname().machine == "x86_64" else ["-O3", "-fopenmp"],
+                           extra_ldflags=["-fopenmp"], verbose=False)
+    except Exception as exc:  # compiler, ninja or headers missing
+        _failed = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+        log.warning("D-Prism compiled CPU kernels unavailable (%s); using the pure-PyTorch renderers", _failed)
+        print(f"note: D-Prism compiled CPU kernels unavailable ({_failed}); using the pure-PyTorch renderers")
+    return _module
+
+
+def available() -> bool:
+    return load() is not None
+
+
+class _Splat(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, means2d, conics, opac, colours, lists, bg, H, W, tile):
+        args = [t.contiguous().float() for t in (means2d, conics, opac, colours)]
+        image, final_T, n_contrib = _module.splat_forward(*args, lists.contiguous(), bg.contiguous().float(), H, W, tile)
+        ctx.save_for_backward(*args, lists, bg, final_T, n_contrib)
+        ctx.dims = (H, W, tile)
+        return image, 1 - final_T
+
+    @staticmethod
+    def backward(ctx, grad_image, grad_alpha):
+        means2d, conics, opac, colours, lists, bg, final_T, n_contrib = ctx.saved_tensors
+        H, W, tile = ctx.dims
+        g = _module.splat_backward(means2d, conics, opac, colours, lists, bg.float(), final_T, n_contrib,
+                                   grad_image.contiguous(), grad_alpha.contiguous(), H, W, tile)
+        return g[0], g[1], g[2], g[3], None, None, None, None, None
+
+
+class _Silhouette(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, tri, alpha, lists, sigma, H, W, tile):
+        tri, alpha = tri.contiguous().float(), alpha.contiguous().float()
+        mask = _module.silhouette_forward(tri, alpha, lists.contiguous(), sigma, H, W, tile)
+        ctx.save_for_backward(tri, alpha, lists, mask)
+        ctx.dims = (sigma, H, W, tile)
+        return mask
+
+    @staticmethod
+    def backward(ctx, grad_mask):
+        tri, alpha, lists, mask = ctx.saved_tensors
+        sigma, H, W, tile = ctx.dims
+        d_tri, d_alpha = _module.silhouette_backward(tri, alpha, lists, sigma, mask, grad_mask.contiguous(), H, W, tile)
+        return d_tri, d_alpha, None, None, None, None, None
+
+
+def rasterize_tiles_cpp(p: Projected, cam: Camera, bg: torch.Tensor, tile: int = 16):
+    lists, _, _ = tile_lists(p, cam, tile)
+    return _Splat.apply(p.means2d, p.conics, p.opacities, p.colours, lists, bg, cam.height, cam.width, tile)
+
+
+def soft_silhouette_cpp(vertices, faces, face_alpha, cam: Camera, sigma: float, tile: int = 16) -> torch.Tensor:
+    tri, alpha = _project_faces(vertices, faces, face_alpha, cam)
+    if tri.shape[0] == 0:
+        return torch.zeros(cam.height, cam.width)
+    lists = face_tile_lists(tri, cam.width, cam.height, tile, CUTOFF * sigma)
+    return _Silhouette.apply(tri, alpha, lists, float(sigma), cam.height, cam.width, tile)

@@ -1,0 +1,190 @@
+"""D-Prism training: warm-up (deformation frozen), main stage, refinement (canonical T and R
+frozen, Gaussians unfrozen, learning rates x refine_lr_scale). Checkpoints let an interrupted run
+resume where it stopped; the adaptive-control hook runs every `control_every` main iterations."""
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from dynprim_bench.seeding import stage_rng
+
+from . import losses
+from .config import DPrismConfig
+from .control import NoControl
+from .data import TrainingData
+from .model import DPrism
+from .primitives import sphere_angles, superquadric_points
+from .render import resolve_backend
+from .rotation import rotation_6d_to_matrix
+
+CHECKPOINT = "checkpoint.pt"
+
+
+def load_resizable(module: torch.nn.Module, state: dict) -> None:
+    """load_state_dict that first resizes parameters/buffers whose shape changed (adaptive control
+    changes the primitive and Gaussian counts)."""
+    own = dict(module.named_parameters()) | dict(module.named_buffers())
+    for name, tensor in state.items():
+        if name in own and own[name].shape != tensor.shape:
+            own[name].data = torch.empty_like(tensor)
+    module.load_state_dict(state)
+
+
+class Trainer:
+    def __init__(self, cfg: DPrismConfig, data: TrainingData, run_dir: Path, controller=None, progress: bool = True):
+        self.cfg, self.data, self.run_dir = cfg, data, Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        torch.manual_seed(cfg.train.seed)
+        self.rng = stage_rng(cfg.train.seed, "dprism_views")
+        self.model = DPrism(cfg.model, data.motion_range, len(data.times), stage_rng(cfg.train.seed, "dprism_init"))
+        self.controller = controller or NoControl()
+        self.backend = resolve_backend(cfg.train.backend)
+        self.bg = torch.full((3,), float(cfg.train.background))
+        self.iteration, self.history, self.progress = 0, [], progress
+        self.total = cfg.train.warmup_iters + cfg.train.main_iters + cfg.train.refine_iters
+        self.seconds = 0.0
+        self._stage = None
+        self.optimizer = None
+
+    # ----- stages and optimiser -------------------------------------------------------------
+    def stage(self, it: int | None = None) -> str:
+        it = self.iteration if it is None else it
+        t = self.cfg.train
+        if it < t.warmup_iters:
+            return "warmup"
+        return "main" if it < t.warmup_iters + t.main_iters else "refine"
+
+    def build_optimizer(self) -> None:
+        """Parameter groups of the current stage (a new Adam: stages change what is trained)."""
+        t, m, stage = self.cfg.train, self.model, self.stage()
+        scale = t.refine_lr_scale if stage == "refine" else 1.0
+        p, g = m.prims, m.gaussians
+        groups = [{"params": [p.e_raw, p.log_scale, p.opacity_raw], "lr": t.lr_primitive * scale, "name": "shape"},
+                  {"params": [g.sh], "lr": t.lr_sh * scale, "name": "sh"}]
+        if stage != "refine":
+            groups.append({"params": [p.T, p.rot6d], "lr": t.lr_primitive, "name": "pose"})
+        else:
+            groups.append({"params": [g.bary_logits, g.log_scale_offset, g.quat_offset], "lr": t.lr_gaussian * scale, "name": "gaussian"})
+        if stage != "warmup":
+            nets = list(m.deform.parameters()) + list(m.inverse.parameters()) if m.cfg.deform else [m.frame_dT, m.frame_dR]
+            groups.append({"params": nets, "lr": (t.lr_deform if m.cfg.deform else t.lr_primitive) * scale, "name": "deform"})
+        for param in m.parameters():
+            param.requires_grad_(False)
+        for group in groups:
+            for param in group["params"]:
+                param.requires_grad_(True)
+        self.optimizer = torch.optim.Adam(groups, eps=1e-15)
+        self._stage = stage
+
+    # ----- one iteration ------------------------------------------------------------------
+    def losses(self, i: int) -> dict[str, torch.Tensor]:
+        cfg, m, d = self.cfg, self.model, self.data
+        t = float(d.times[i])
+        stage = self.stage()
+        out = m.render(d.cameras[i], t, self.bg, refine=stage == "refine", backend=self.backend,
+                       sigma=cfg.loss.silhouette_sigma)
+        posed = out["posed"]
+        L = {"gs": losses.loss_gs(out["rgb"], d.images[i], cfg.loss.ssim),
+             "mask": cfg.loss.mask * losses.loss_mask(out["mask"], d.masks[i]),
+             "parsi": cfg.loss.parsi * losses.loss_parsi(m.prims.opacity),
+             "vol": cfg.loss.vol * losses.loss_vol(m.prims.e, m.prims.scale)}
+        if cfg.loss.over > 0:
+            L["over"] = cfg.loss.over * losses.loss_over(self._inside_points(posed), posed.T,
+                                                         rotation_6d_to_matrix(posed.rot6d), m.prims.e, m.prims.scale, m.prims.opacity)
+        if stage != "warmup":
+            dt = 1.0 / max(len(d.times) - 1, 1)
+            ts = [min(max(t + k * dt, 0.0), 1.0) for k in (-1, 0, 1)]
+            offs = [m.offsets(x) if x != t else (posed.dT, posed.rot6d - m.prims.rot6d) for x in ts]
+            dTs = torch.stack([o[0] for o in offs])
+            rots = torch.stack([m.prims.rot6d + o[1] for o in offs])
+            L["smooth"] = cfg.loss.smooth * losses.loss_smooth(dTs, rots)
+            main_progress = (self.iteration - cfg.train.warmup_iters) / max(cfg.train.main_iters, 1)
+            if stage == "main" and main_progress < cfg.loss.trans_until:
+                L["trans"] = cfg.loss.trans * losses.loss_trans(posed.dT)
+            if m.cfg.deform:
+                back = m.inverse_offset((m.prims.T + posed.dT).detach(), t)
+                L["back"] = cfg.loss.back * losses.loss_back(posed.dT.detach(), back)
+        return L
+
+    def _inside_points(self, posed) -> torch.Tensor:
+        """cfg.loss.over_points random points inside each posed primitive (star-shaped: scale
+        surface points by u^(1/3)), world coordinates [K * n, 3]."""
+        m, n = self.model, self.cfg.loss.over_points
+        K = m.prims.K
+        dirs = torch.nn.functional.normalize(torch.randn(n, 3), dim=-1)
+        eta, omega = sphere_angles(dirs)
+        local = superquadric_points(eta, omega, m.prims.e, m.prims.scale) * torch.rand(K, n, 1) ** (1 / 3)
+        R = rotation_6d_to_matrix(posed.rot6d)
+        return (torch.einsum("kij,knj->kni", R, local) + posed.T[:, None]).reshape(-1, 3).detach()
+
+    def step(self) -> dict[str, float]:
+        if self._stage != self.stage():
+            self.build_optimizer()
+        i = int(self.rng.integers(len(self.data.times)))
+        L = self.losses(i)
+        total = sum(L.values())
+        self.optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        self.optimizer.step()
+        self.iteration += 1
+        t = self.cfg.train
+        if (self.stage() == "main" and t.control_every > 0 and (self.iteration - t.warmup_iters) % t.control_every == 0
+                and self.iteration < t.warmup_iters + t.main_iters):
+            if self.controller.step(self, self.iteration):
+                self.build_optimizer()
+        return {"iteration": self.iteration, "stage": self._stage, "total": float(total), **{k: float(v) for k, v in L.items()}}
+
+    # ----- loop, checkpoints ----------------------------------------------------------------
+    def save_checkpoint(self) -> Path:
+        path = self.run_dir / CHECKPOINT
+        tmp = path.with_name(f".{CHECKPOINT}.tmp{os.getpid()}")
+        torch.save({"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict() if self.optimizer else None,
+                    "stage": self._stage, "iteration": self.iteration, "rng": self.rng.bit_generator.state,
+                    "torch_rng": torch.get_rng_state(), "history": self.history, "seconds": self.seconds,
+                    "config": self.cfg.to_dict(), "controller": getattr(self.controller, "state", lambda: None)()}, tmp)
+        os.replace(tmp, path)
+        return path
+
+    def try_resume(self) -> bool:
+        path = self.run_dir / CHECKPOINT
+        if not path.is_file():
+            return False
+        ckpt = torch.load(path, weights_only=False)
+        if ckpt["config"] != self.cfg.to_dict():
+            raise ValueError(f"{path}: was written with another configuration; delete it or use another work_dir")
+        load_resizable(self.model, ckpt["model"])
+        self.iteration, self.history, self.seconds = ckpt["iteration"], ckpt["history"], ckpt["seconds"]
+        self.rng.bit_generator.state = ckpt["rng"]
+        torch.set_rng_state(ckpt["torch_rng"])
+        if ckpt.get("controller") is not None and hasattr(self.controller, "load_state"):
+            self.controller.load_state(ckpt["controller"])
+        if ckpt["optimizer"] is not None and ckpt["stage"] == self.stage():
+            self.build_optimizer()
+            self.optimizer.load_state_dict(ckpt["optimizer"])
+        return True
+
+    def run(self) -> dict:
+        resumed = self.try_resume()
+        start = time.perf_counter()
+        seconds0 = self.seconds
+        bar = tqdm(total=self.total, initial=self.iteration, desc="D-Prism", unit="it", disable=not self.progress,
+                   leave=False, dynamic_ncols=True)
+        while self.iteration < self.total:
+            record = self.step()
+            if self.iteration % self.cfg.train.log_every == 0 or self.iteration == self.total:
+                record["K"] = self.model.prims.K
+                self.history.append(record)
+                bar.set_postfix(stage=record["stage"], loss=f"{record['total']:.4f}", K=record["K"])
+            self.seconds = seconds0 + time.perf_counter() - start
+            if self.iteration % self.cfg.train.ckpt_every == 0 or self.iteration == self.total:
+                self.save_checkpoint()
+            bar.update()
+        bar.close()
+        return {"iterations": self.iteration, "seconds": round(self.seconds, 2), "resumed": resumed,
+                "seconds_per_iteration": round(self.seconds / max(self.iteration, 1), 4), "K_final": self.model.prims.K}
