@@ -71,6 +71,7 @@ _REGISTRY: dict[str, Any] = {
     "oracle": "baselines.oracle:Oracle",
     "static": "baselines.static:Static",
     "rigid": "baselines.rigid:Rigid",
+    "dprism": "method.adapter:DPrismMethod",
 }
 
 

@@ -100,6 +100,8 @@ def run_one(cfg, method_name: str, obj: str) -> dict:
     seq = load_sequence(Path(cfg.data_dir) / obj)
     options = {k: v for k, v in OmegaConf.to_container(cfg.method, resolve=True).items() if k != "name"}
     options.setdefault("seed", cfg.seed)
+    if "progress" in options:
+        options["progress"] = bool(options["progress"]) and bool(cfg.progress)
     method = make_method(method_name, **options)
     work = Path(cfg.work_dir) / method_name / obj
     start = time.perf_counter()

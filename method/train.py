@@ -138,7 +138,7 @@ class Trainer:
                 and self.iteration < t.warmup_iters + t.main_iters):
             if self.controller.step(self, self.iteration):
                 self.build_optimizer()
-        return {"iteration": self.iteration, "stage": self._stage, "total": float(total), **{k: float(v) for k, v in L.items()}}
+        return {"iteration": self.iteration, "stage": self._stage, "total": float(total.detach()), **{k: float(v.detach()) for k, v in L.items()}}
 
     # ----- loop, checkpoints ----------------------------------------------------------------
     def save_checkpoint(self) -> Path:

@@ -33,7 +33,7 @@ std::vector<torch::Tensor> splat_forward(torch::Tensor means2d, torch::Tensor co
   const int64_t* L = lists.data_ptr<int64_t>();
   float *img = image.data_ptr<float>(), *fT = final_T.data_ptr<float>();
   int* nc = n_contrib.data_ptr<int>();
-#pragma omp parallel for schedule(dynamic)
+#pragma omp parallel for schedule(static, 1)  // static: a fixed tile-to-thread map keeps the gradient sums deterministic
   for (int t = 0; t < n_tiles; ++t) {
     const int64_t* list = L + (int64_t)t * M;
     std::vector<float> acc(C);
@@ -83,7 +83,7 @@ std::vector<torch::Tensor> splat_backward(torch::Tensor means2d, torch::Tensor c
   const float *gI = grad_image.data_ptr<float>(), *gA = grad_alpha.data_ptr<float>();
   const int64_t* L = lists.data_ptr<int64_t>();
   const int* nc = n_contrib.data_ptr<int>();
-#pragma omp parallel for schedule(dynamic)
+#pragma omp parallel for schedule(static, 1)  // static: a fixed tile-to-thread map keeps the gradient sums deterministic
   for (int t = 0; t < n_tiles; ++t) {
     const int tid = omp_get_thread_num();
     float *dm = gm[tid].data(), *dcon = gc[tid].data(), *dop = go[tid].data(), *dcol = gcol[tid].data();
@@ -187,7 +187,7 @@ torch::Tensor silhouette_forward(torch::Tensor tri, torch::Tensor alpha, torch::
   const int64_t* L = lists.data_ptr<int64_t>();
   float* out = mask.data_ptr<float>();
   const float inv_sigma = 1.f / (float)sigma;
-#pragma omp parallel for schedule(dynamic)
+#pragma omp parallel for schedule(static, 1)  // static: a fixed tile-to-thread map keeps the gradient sums deterministic
   for (int t = 0; t < n_tiles; ++t) {
     const int64_t* list = L + (int64_t)t * M;
     float grad[6];
@@ -217,7 +217,7 @@ std::vector<torch::Tensor> silhouette_backward(torch::Tensor tri, torch::Tensor 
   const float *tr = tri.data_ptr<float>(), *al = alpha.data_ptr<float>(), *mk = mask.data_ptr<float>(), *gm = grad_mask.data_ptr<float>();
   const int64_t* L = lists.data_ptr<int64_t>();
   const float inv_sigma = 1.f / (float)sigma;
-#pragma omp parallel for schedule(dynamic)
+#pragma omp parallel for schedule(static, 1)  // static: a fixed tile-to-thread map keeps the gradient sums deterministic
   for (int t = 0; t < n_tiles; ++t) {
     const int tid = omp_get_thread_num();
     float *dtri = gt[tid].data(), *dal = ga[tid].data();

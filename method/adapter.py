@@ -1,0 +1,140 @@
+"""D-Prism behind the benchmark's method interface (`method=dprism`).
+
+    python -m dynprim_bench.evaluate method=dprism object=door [method.preset=cpu|paper]
+        [method.train.main_iters=...] [method.model.K=...]
+
+fit() trains (resuming from the work folder's checkpoint, or loading a finished run with the same
+configuration), then writes the run outputs. Tracking binds each canonical query point to its
+nearest primitive at the canonical time (the most negative radial distance: inside wins) and moves
+it with that primitive's rigid motion; meshes are the union of the primitive meshes; renders are
+the Gaussians.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from dynprim_bench.adapters import Method, TrackQuery
+from dynprim_bench.errors import BenchmarkError
+
+from . import export
+from .config import DPrismConfig, LossConfig, ModelConfig, TrainConfig, apply_overrides, default_preset, preset
+from .data import TrainingData
+from .primitives import radial_sdf
+from .render import Camera
+from .rotation import rotation_6d_to_matrix
+from .train import Trainer
+
+ALIVE_OPACITY = 0.3  # primitives below the pruning threshold do not take part in the answers
+
+
+def _section_defaults(cls) -> dict:
+    return {f: None for f in cls.__dataclass_fields__}
+
+
+class DPrismMethod(Method):
+    name = "dprism"
+    default_options = {"preset": "auto", "progress": True, "control": True,
+                       "model": _section_defaults(ModelConfig), "loss": _section_defaults(LossConfig),
+                       "train": _section_defaults(TrainConfig)}
+
+    def config_for(self, object_name: str) -> DPrismConfig:
+        name = self.options.get("preset") or "auto"
+        cfg = preset(default_preset() if name == "auto" else name, object_name)
+        overrides = {s: {k: v for k, v in (self.options.get(s) or {}).items() if v is not None}
+                     for s in ("model", "loss", "train")}
+        if "seed" in self.options and not overrides["train"].get("seed"):
+            overrides["train"]["seed"] = int(self.options["seed"])
+        try:
+            return apply_overrides(cfg, {k: v for k, v in overrides.items() if v})
+        except ValueError as exc:
+            raise BenchmarkError(f"method 'dprism': {exc}") from None
+
+    def fit(self, sequence, workdir):
+        workdir = Path(workdir or "runs/dprism")
+        self.seq = sequence
+        self.cfg = self.config_for(sequence.meta.get("object", sequence.name))
+        data = TrainingData.from_sequence(sequence, self.cfg.train.resolution)
+        controller = None
+        if self.options.get("control", True):
+            try:
+                from .control import AdaptiveControl
+                controller = AdaptiveControl.from_config(self.options.get("control_cfg") or {})
+            except ImportError:
+                controller = None
+        self.trainer = Trainer(self.cfg, data, workdir, controller=controller, progress=bool(self.options.get("progress", True)))
+        self.train_info = self.trainer.run()
+        self.model = self.trainer.model.eval()
+        self.workdir = workdir
+        self.alive = (self.model.prims.opacity > ALIVE_OPACITY).detach().numpy()
+        if not self.alive.any():
+            self.alive[:] = True
+        self._export(sequence)
+
+    @torch.no_grad()
+    def _export(self, seq) -> None:
+        times, alive, out = seq.times, self.alive, self.workdir
+        export.write_params(self.model, times, alive, out / "primitives.json")
+        verts, faces = export.mesh_sequence(self.model, times, alive)
+        export.write_mesh_sequence(verts, faces, out / "meshes")
+        export.write_gltf(self.model, times, alive, out / "primitives.glb")
+        export.plot_curves(self.trainer.history, out / "training_curves.png")
+        from dynprim_bench.io import write_json
+        write_json({"config": self.cfg.to_dict(), "train": self.train_info}, out / "run.json")
+        if "test" in seq.splits:
+            from generators.writers import write_rgba
+            sp = seq.splits["test"]
+            for i in range(len(sp)):
+                rgb = self.render_at(sp.c2w[i], sp.K, sp.width, sp.height, float(sp.times[i]), native=True)
+                rgba = np.concatenate([np.round(rgb * 255), np.full(rgb.shape[:2] + (1,), 255)], -1).astype(np.uint8)
+                write_rgba(rgba, out / "renders" / f"test_{i:03d}.png")
+
+    # ----- answers --------------------------------------------------------------------------
+    @torch.no_grad()
+    def _poses(self, times) -> np.ndarray:
+        return np.stack([self.model.primitive_poses(float(t)).numpy() for t in times]).astype(np.float64)  # [T, K, 4, 4]
+
+    @torch.no_grad()
+    def bind(self, points: np.ndarray, t: float) -> np.ndarray:
+        """Index of the nearest alive primitive of each point [N, 3] at time t."""
+        posed = self.model.pose(float(t))
+        R = rotation_6d_to_matrix(posed.rot6d)
+        x = torch.tensor(points, dtype=torch.float32)
+        local = torch.einsum("kji,knj->kni", R, x[None] - posed.T[:, None])
+        sdf = radial_sdf(local, self.model.prims.e, self.model.prims.scale)  # [K, N]
+        sdf[~torch.tensor(self.alive)] = float("inf")
+        return sdf.argmin(0).numpy()
+
+    def track(self, query: TrackQuery, times):
+        owner = self.bind(query.points, query.canonical_time)
+        poses = self._poses(times)
+        canon = self._poses([query.canonical_time])[0]
+        rel = poses[:, owner] @ np.linalg.inv(canon[owner])[None]  # [T, N, 4, 4]
+        return np.einsum("tnij,nj->tni", rel[..., :3, :3], query.points) + rel[..., :3, 3]
+
+    def meshes(self, times):
+        return export.mesh_sequence(self.model, times, self.alive)
+
+    @torch.no_grad()
+    def render_at(self, c2w, K, width, height, time, native=False) -> np.ndarray:
+        scale = self.cfg.train.resolution / width
+        cam = Camera.from_gl(c2w, K, width, height, scale)
+        bg = torch.full((3,), float(self.cfg.train.background))
+        out = self.model.render(cam, time, bg, refine=True, backend=self.trainer.backend, with_mask=False)
+        img = out["rgb"].clamp(0, 1)
+        if not native and (cam.height, cam.width) != (height, width):
+            img = F.interpolate(img.permute(2, 0, 1)[None], size=(height, width), mode="bilinear",
+                                align_corners=False, antialias=True)[0].permute(1, 2, 0)
+        return img.numpy().astype(np.float64)
+
+    def render(self, c2w, K, width, height, time):
+        return self.render_at(c2w, K, width, height, time)
+
+    def info(self) -> dict:
+        return {"preset": self.cfg.preset, "config": self.cfg.to_dict(), "train": self.train_info,
+                "n_primitives": int(self.alive.sum()), "render_resolution": self.cfg.train.resolution,
+                "backend": self.trainer.backend, "run_dir": str(self.workdir)}

@@ -1,0 +1,263 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from generators.camera_path import intrinsics, look_at
+from method import losses
+from method.config import apply_overrides, preset
+from method.data import TrainingData
+from method.deformation import DeformNetwork
+from method.gaussians import gaussian_frames
+from method.primitives import icosphere, inside_outside, sphere_angles, superquadric_points, superquadric_volume
+from method.render import cpu_ext
+from method.render.camera import Camera
+from method.render.silhouette_torch import soft_silhouette, soft_silhouette_brute_force
+from method.render.splat_torch import project_gaussians, rasterize_brute_force, rasterize_tiles
+from method.rotation import matrix_to_rotation_6d, rotation_6d_to_matrix, so3_angle
+from method.train import Trainer
+
+
+def _sq(e1, e2, s=(1.0, 1.0, 1.0), level=3):
+    v, _ = icosphere(level)
+    eta, omega = sphere_angles(v)
+    return superquadric_points(eta, omega, torch.tensor([[e1, e2]]), torch.tensor([s]))[0]
+
+
+def test_superquadric_is_a_sphere_at_e_1_and_box_like_at_small_e():
+    sphere = _sq(1.0, 1.0)
+    np.testing.assert_allclose(sphere.norm(dim=-1).numpy(), 1.0, atol=1e-5)
+    box = _sq(0.1, 0.1)
+    linf = box.abs().amax(-1)
+    assert linf.min() > 0.85 and linf.max() <= 1.0 + 1e-5  # every vertex near the cube's surface
+    assert (box.abs() > 0.8).all(-1).sum() > 20  # and the corners are filled
+    scaled = _sq(1.0, 1.0, (2.0, 0.5, 1.0))
+    np.testing.assert_allclose(scaled.abs().amax(0).numpy(), [2.0, 0.5, 1.0], atol=1e-3)
+
+
+@pytest.mark.parametrize("e", [(1.0, 1.0), (0.3, 1.2), (1.6, 0.5)])
+def test_volume_formula_matches_monte_carlo(e):
+    s = torch.tensor([[0.7, 1.1, 0.5]])
+    et = torch.tensor([e])
+    exact = float(superquadric_volume(et, s))
+    rng = np.random.default_rng(0)
+    n = 400_000
+    pts = torch.tensor(rng.uniform(-1, 1, size=(n, 3)) * s.numpy(), dtype=torch.float32)
+    inside = (inside_outside(pts[None], et, s)[0] <= 1).float().mean().item()
+    mc = inside * 8 * float(s.prod())
+    assert mc == pytest.approx(exact, rel=0.02)
+    if e == (1.0, 1.0):
+        assert exact == pytest.approx(4 / 3 * math.pi * float(s.prod()), rel=1e-5)
+
+
+def test_rotation_6d_round_trip():
+    from scipy.spatial.transform import Rotation
+    R = torch.tensor(Rotation.random(50, random_state=1).as_matrix(), dtype=torch.float32)
+    torch.testing.assert_close(rotation_6d_to_matrix(matrix_to_rotation_6d(R)), R, atol=1e-5, rtol=0)
+    M = rotation_6d_to_matrix(torch.randn(50, 6))
+    torch.testing.assert_close(M @ M.transpose(1, 2), torch.eye(3).expand(50, 3, 3), atol=1e-5, rtol=0)
+    assert torch.allclose(torch.linalg.det(M), torch.ones(50), atol=1e-5)
+    angle = so3_angle(torch.tensor(Rotation.from_rotvec([0, 0, 0.3]).as_matrix(), dtype=torch.float32))
+    assert float(angle) == pytest.approx(0.3, abs=1e-5)
+
+
+def test_gaussian_frames_orthonormal_with_r1_along_normal():
+    rng = np.random.default_rng(0)
+    pts = np.c_[rng.uniform(-1, 1, (30, 2)), np.zeros(30)]  # points on the z = 0 plane ...
+    R = trimesh.transformations.random_rotation_matrix(rng.random(3))[:3, :3]
+    centres = torch.tensor(pts @ R.T, dtype=torch.float32)  # ... rotated
+    from scipy.spatial import cKDTree
+    _, idx = cKDTree(centres.numpy()).query(centres.numpy(), k=4)
+    frames, dmax = gaussian_frames(centres, torch.tensor(idx[:, 1:]))
+    eye = torch.eye(3).expand(30, 3, 3)
+    torch.testing.assert_close(frames.transpose(1, 2) @ frames, eye, atol=1e-4, rtol=0)
+    normal = torch.tensor(R[:, 2], dtype=torch.float32)
+    np.testing.assert_allclose((frames[:, :, 0] @ normal).abs().numpy(), 1.0, atol=1e-4)
+    expected = np.linalg.norm(centres.numpy()[idx[:, 1:]] - centres.numpy()[:, None], axis=-1).max(1)
+    np.testing.assert_allclose(dmax.numpy(), expected, rtol=1e-5)
+
+
+def test_zero_dT_head_leaves_primitives_in_place(tiny_door):
+    from dynprim_bench.sequence import load_sequence
+    from method.model import DPrism
+    seq = load_sequence(tiny_door)
+    cfg = preset("cpu", "door").model
+    model = DPrism(cfg, seq.motion_range, len(seq.times), np.random.default_rng(0))
+    for t in (0.0, 0.4, 1.0):
+        posed = model.pose(t)
+        torch.testing.assert_close(posed.T, model.prims.T)
+        torch.testing.assert_close(posed.vertices, model.prims.world_vertices(model.prims.T, model.prims.rot6d))
+    net = DeformNetwork(width=32)
+    dT, dR = net(torch.randn(5, 3), torch.tensor(0.5))
+    assert dT.abs().max() == 0 and dR.shape == (5, 6)
+
+
+def test_losses_on_hand_made_cases():
+    img = torch.rand(16, 16, 3)
+    assert float(losses.loss_gs(img, img)) == pytest.approx(0.0, abs=1e-6)
+    assert float(losses.loss_gs(img, img + 0.1, ssim_weight=0.0)) == pytest.approx(0.1, abs=1e-6)
+    assert float(losses.loss_mask(torch.ones(4, 4), torch.zeros(4, 4))) == 1.0
+    assert float(losses.loss_mask(torch.full((2, 2), 0.5), torch.zeros(2, 2))) == 0.25
+    assert float(losses.loss_parsi(torch.tensor([0.25, 1.0]))) == pytest.approx(0.75)
+    unit = float(losses.loss_vol(torch.tensor([[1.0, 1.0]]), torch.tensor([[1.0, 1.0, 1.0]])))
+    assert unit == pytest.approx(3 / (4 * math.pi), rel=1e-5)
+    e, s, alpha, R = torch.ones(2, 2), torch.full((2, 3), 0.5), torch.ones(2), torch.eye(3).expand(2, 3, 3)
+    pts = torch.tensor([[0.05, 0.02, 0.01], [0.1, 0.0, 0.0]])
+    same = losses.loss_over(pts, torch.zeros(2, 3), R, e, s, alpha)  # both points deep inside both
+    assert float(same) == pytest.approx(2 - 1.95, abs=1e-3)
+    apart = losses.loss_over(pts, torch.tensor([[0.0, 0, 0], [5.0, 0, 0]]), R, e, s, alpha)
+    assert float(apart) == 0.0
+    linear = torch.stack([torch.full((3, 3), float(k)) for k in range(3)])  # constant velocity
+    ident = matrix_to_rotation_6d(torch.eye(3).expand(3, 3, 3, 3).clone())
+    assert float(losses.loss_smooth(linear, ident)) == pytest.approx(0.0, abs=1e-5)
+    accel = torch.stack([torch.zeros(3, 3), torch.zeros(3, 3), torch.ones(3, 3)])
+    assert float(losses.loss_smooth(accel, ident)) == pytest.approx(1.0, abs=1e-5)
+    assert float(losses.loss_trans(torch.tensor([[1.0, -2.0, 3.0]]))) == pytest.approx(2.0)
+    assert float(losses.loss_back(torch.ones(2, 3), torch.zeros(2, 3))) == 1.0
+
+
+def _scene(n, seed, opaque=False, corner=False, behind=False):
+    g = torch.Generator().manual_seed(seed)
+    means = (torch.rand(n, 3, generator=g) - 0.5)
+    if corner:
+        means = means * 0.1 + torch.tensor([0.55, 0.55, 0.0])
+    A = torch.randn(n, 3, 3, generator=g) * 0.03
+    covs = A @ A.transpose(1, 2) + 1e-5 * torch.eye(3)
+    opac = torch.ones(n) if opaque else torch.rand(n, generator=g) * 0.9 + 0.05
+    cols = torch.rand(n, 3, generator=g)
+    eye = np.array([2.0, 2.5, 1.5])
+    cam = Camera.from_gl(look_at(eye, np.zeros(3)), intrinsics(48, 40, 0.69), 48, 40)
+    if behind:
+        means = torch.cat([means, torch.tensor(eye, dtype=torch.float32)[None] * 1.5])
+        covs = torch.cat([covs, covs[:1]])
+        opac, cols = torch.cat([opac, opac[:1]]), torch.cat([cols, cols[:1]])
+    return means, covs, opac, cols, cam
+
+
+SCENES = [dict(n=300, seed=0), dict(n=800, seed=1, opaque=True), dict(n=200, seed=2, corner=True),
+          dict(n=300, seed=3, behind=True)]
+
+
+def _grads(fn, inputs, weight):
+    inputs = [x.clone().requires_grad_(True) for x in inputs]
+    out = fn(*inputs)
+    loss = sum((o * w).sum() for o, w in zip(out, weight))
+    return out, torch.autograd.grad(loss, inputs)
+
+
+def _splat(impl):
+    def fn(means, covs, opac, cols, cam):
+        p = project_gaussians(means, covs, opac, cols, cam)
+        return impl(p, cam, torch.ones(3))
+    return fn
+
+
+@pytest.mark.parametrize("scene", SCENES)
+def test_tile_splatting_matches_brute_force(scene):
+    means, covs, opac, cols, cam = _scene(**scene)
+    w = [torch.rand(cam.height, cam.width, 3, generator=torch.Generator().manual_seed(9)),
+         torch.rand(cam.height, cam.width, generator=torch.Generator().manual_seed(8))]
+    args = [means, covs, opac, cols]
+    out_t, g_t = _grads(lambda *a: _splat(rasterize_tiles)(*a, cam), args, w)
+    out_b, g_b = _grads(lambda *a: _splat(rasterize_brute_force)(*a, cam), args, w)
+    for a, b in zip(out_t, out_b):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
+    for a, b in zip(g_t, g_b):
+        torch.testing.assert_close(a, b, atol=2e-4, rtol=1e-4)
+    if scene.get("opaque"):
+        assert out_t[1].max() > 0.999  # stacks of opaque Gaussians saturate (early termination)
+
+
+@pytest.mark.skipif(not cpu_ext.available(), reason="compiled CPU kernels could not be built")
+@pytest.mark.parametrize("scene", SCENES)
+def test_compiled_splatting_matches_torch(scene):
+    means, covs, opac, cols, cam = _scene(**scene)
+    w = [torch.rand(cam.height, cam.width, 3, generator=torch.Generator().manual_seed(7)),
+         torch.rand(cam.height, cam.width, generator=torch.Generator().manual_seed(6))]
+    args = [means, covs, opac, cols]
+    out_t, g_t = _grads(lambda *a: _splat(rasterize_tiles)(*a, cam), args, w)
+    out_c, g_c = _grads(lambda *a: _splat(cpu_ext.rasterize_tiles_cpp)(*a, cam), args, w)
+    for a, b in zip(out_c, out_t):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
+    for a, b in zip(g_c, g_t):  # means, covariances, opacities, colours
+        torch.testing.assert_close(a, b, atol=5e-4, rtol=1e-3)
+
+
+def _sil_scene(seed):
+    m = trimesh.creation.icosphere(1)
+    g = torch.Generator().manual_seed(seed)
+    V = torch.tensor(m.vertices, dtype=torch.float32) * 0.35 + torch.randn(3, generator=g) * 0.1
+    V2 = torch.tensor(m.vertices, dtype=torch.float32) * 0.2 + torch.tensor([0.4, 0.0, 0.1])
+    verts = torch.cat([V, V2])
+    faces = torch.cat([torch.tensor(m.faces), torch.tensor(m.faces) + len(V)])
+    alpha = torch.rand(len(faces), generator=g) * 0.5 + 0.4
+    cam = Camera.from_gl(look_at(np.array([2.0, 2.0, 1.0]), np.zeros(3)), intrinsics(40, 36, 0.69), 40, 36)
+    return verts, faces, alpha, cam
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_tile_silhouette_matches_brute_force_and_compiled(seed):
+    verts, faces, alpha, cam = _sil_scene(seed)
+    w = [torch.rand(cam.height, cam.width, generator=torch.Generator().manual_seed(5))]
+    (m_t,), g_t = _grads(lambda v, a: (soft_silhouette(v, faces, a, cam, 1.0),), [verts, alpha], w)
+    (m_b,), g_b = _grads(lambda v, a: (soft_silhouette_brute_force(v, faces, a, cam, 1.0),), [verts, alpha], w)
+    # faces farther than ln(1e4) sigma from a tile are skipped: their a_k < 1e-4 (stated tolerance)
+    torch.testing.assert_close(m_t, m_b, atol=1e-3, rtol=0)
+    torch.testing.assert_close(g_t[0], g_b[0], atol=0.05, rtol=1e-3)
+    assert 0.05 < m_t.mean() < 0.9
+    if cpu_ext.available():
+        (m_c,), g_c = _grads(lambda v, a: (cpu_ext.soft_silhouette_cpp(v, faces, a, cam, 1.0),), [verts, alpha], w)
+        torch.testing.assert_close(m_c, m_t, atol=1e-5, rtol=0)
+        for a, b in zip(g_c, g_t):
+            torch.testing.assert_close(a, b, atol=1e-3, rtol=1e-3)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="gsplat backend needs CUDA")
+def test_gsplat_matches_torch():  # pragma: no cover - runs only where CUDA exists
+    from method.render import render_gaussians
+    means, covs, opac, cols, cam = _scene(n=300, seed=0)
+    ref, ref_a = render_gaussians(means, covs, opac, cols, cam, torch.ones(3), "torch")
+    cam.w2c = cam.w2c.cuda()
+    out, out_a = render_gaussians(means.cuda(), covs.cuda(), opac.cuda(), cols.cuda(), cam, torch.ones(3).cuda(), "gsplat")
+    torch.testing.assert_close(out.cpu(), ref, atol=2e-2, rtol=0)
+
+
+def _tiny_trainer(seq_root, run_dir, iters=(5, 15, 0)):
+    from dynprim_bench.sequence import load_sequence
+    cfg = apply_overrides(preset("cpu", "door"), {"model": {"n_gs": 30, "K": 6}, "train": {
+        "resolution": 32, "warmup_iters": iters[0], "main_iters": iters[1], "refine_iters": iters[2],
+        "ckpt_every": 5, "control_every": 0}})
+    data = TrainingData.from_sequence(load_sequence(seq_root), cfg.train.resolution)
+    return Trainer(cfg, data, run_dir, progress=False)
+
+
+def _eval_loss(trainer):
+    with torch.no_grad():
+        return float(np.mean([float(sum(trainer.losses(i).values())) for i in range(len(trainer.data.times))]))
+
+
+def test_twenty_iterations_reduce_the_loss(tiny_door, tmp_path):
+    tr = _tiny_trainer(tiny_door, tmp_path / "run")
+    tr.build_optimizer()
+    before = _eval_loss(tr)
+    info = tr.run()
+    assert info["iterations"] == 20
+    tr.iteration = 0  # evaluate with the warm-up loss terms, as before
+    tr._stage = None
+    assert _eval_loss(tr) < before
+    assert (tmp_path / "run" / "checkpoint.pt").is_file()
+
+
+def test_interrupted_training_resumes_to_the_same_state(tiny_door, tmp_path):
+    full = _tiny_trainer(tiny_door, tmp_path / "full", (4, 8, 2))
+    full.run()
+    part = _tiny_trainer(tiny_door, tmp_path / "part", (4, 8, 2))
+    part.total = 7  # "killed" after 7 iterations (a checkpoint is written at the end)
+    part.run()
+    resumed = _tiny_trainer(tiny_door, tmp_path / "part", (4, 8, 2))
+    info = resumed.run()
+    assert info["resumed"] and info["iterations"] == 14
+    for (n, a), (_, b) in zip(full.model.state_dict().items(), resumed.model.state_dict().items()):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4, msg=n)
