@@ -22,7 +22,9 @@ from dynprim_bench.adapters import Method, TrackQuery
 from dynprim_bench.errors import BenchmarkError
 
 from . import export
-from .config import DPrismConfig, LossConfig, ModelConfig, TrainConfig, apply_overrides, default_preset, preset
+from .config import (ControlConfig, DPrismConfig, LossConfig, ModelConfig, TrainConfig, apply_overrides,
+                     default_preset, preset)
+from .control import AdaptiveControl, NoControl
 from .data import TrainingData
 from .primitives import radial_sdf
 from .render import Camera
@@ -38,15 +40,16 @@ def _section_defaults(cls) -> dict:
 
 class DPrismMethod(Method):
     name = "dprism"
-    default_options = {"preset": "auto", "progress": True, "control": True,
+    default_options = {"preset": "auto", "progress": True,
                        "model": _section_defaults(ModelConfig), "loss": _section_defaults(LossConfig),
-                       "train": _section_defaults(TrainConfig)}
+                       "train": _section_defaults(TrainConfig), "control": _section_defaults(ControlConfig)}
+    SECTIONS = ("model", "loss", "train", "control")
 
     def config_for(self, object_name: str) -> DPrismConfig:
         name = self.options.get("preset") or "auto"
         cfg = preset(default_preset() if name == "auto" else name, object_name)
         overrides = {s: {k: v for k, v in (self.options.get(s) or {}).items() if v is not None}
-                     for s in ("model", "loss", "train")}
+                     for s in self.SECTIONS}
         if "seed" in self.options and not overrides["train"].get("seed"):
             overrides["train"]["seed"] = int(self.options["seed"])
         try:
@@ -59,13 +62,7 @@ class DPrismMethod(Method):
         self.seq = sequence
         self.cfg = self.config_for(sequence.meta.get("object", sequence.name))
         data = TrainingData.from_sequence(sequence, self.cfg.train.resolution)
-        controller = None
-        if self.options.get("control", True):
-            try:
-                from .control import AdaptiveControl
-                controller = AdaptiveControl.from_config(self.options.get("control_cfg") or {})
-            except ImportError:
-                controller = None
+        controller = AdaptiveControl(self.cfg.control) if self.cfg.control.enabled else NoControl()
         self.trainer = Trainer(self.cfg, data, workdir, controller=controller, progress=bool(self.options.get("progress", True)))
         self.train_info = self.trainer.run()
         self.model = self.trainer.model.eval()

@@ -41,6 +41,7 @@ class LossConfig:
     trans: float = 0.5
     back: float = 0.01
     trans_until: float = 0.3  # L_trans is applied during this fraction of the main stage ("early")
+    vol_until: float = 1.0  # L_vol is applied during warm-up and this fraction of the main stage
     over_points: int = 64  # points sampled inside each primitive for L_over
     silhouette_sigma: float = 1.0  # soft-silhouette edge width, pixels at the training resolution
 
@@ -65,11 +66,31 @@ class TrainConfig:
 
 
 @dataclass
+class ControlConfig:
+    enabled: bool = True
+    clone: bool = True
+    merge: bool = True
+    prune: bool = True
+    tau_g: float = 4e-5  # Gaussian gradient threshold
+    tau_p: float = 0.15  # share of a primitive's Gaussians above tau_g that triggers a clone
+    clone_max_scale: float = 0.5  # a primitive larger than this (largest semi-axis / scene extent) is halved first
+    merge_tau: float = 0.7  # tau_o: overlap that links a primitive to its most-overlapping neighbour
+    merge_drop_overlap: float = 0.8  # in a group, members overlapping another member more than this are dropped
+    merge_drop_volume: float = 1 / 3  # ... and members under this share of the group's largest volume
+    prune_opacity: float = 0.3
+    prune_volume_jump: float = 10.0
+    overlap_points: int = 256  # samples per primitive for the overlap ratios
+    overlap_times: int = 16  # timestamps the overlap is averaged over
+    max_primitives: int = 200
+
+
+@dataclass
 class DPrismConfig:
     preset: str = "cpu"
     model: ModelConfig = field(default_factory=ModelConfig)
     loss: LossConfig = field(default_factory=LossConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -80,13 +101,13 @@ def preset(name: str, object_name: str | None = None) -> DPrismConfig:
     low resolution with few Gaussians and iterations (a few minutes per object on 2 cores)."""
     K, n_gs, s_scene = PAPER_OBJECTS.get(object_name or "", PAPER_OBJECTS["dnerf"])
     if name == "paper":
-        return DPrismConfig("paper", ModelConfig(K=K, n_gs=n_gs, s_scene=s_scene), LossConfig(), TrainConfig())
+        return DPrismConfig("paper", ModelConfig(K=K, n_gs=n_gs, s_scene=s_scene), LossConfig(), TrainConfig(), ControlConfig())
     if name == "cpu":
         model = ModelConfig(K=K, n_gs=120, s_scene=s_scene, ico_level=1, sh_degree=1, net_width=128)
         train = TrainConfig(resolution=64, warmup_iters=150, main_iters=1_500, refine_iters=200,
                             lr_primitive=1e-2, lr_deform=1e-3, lr_sh=1e-2, lr_gaussian=1e-2, refine_lr_scale=0.1,
                             control_every=250, ckpt_every=250, log_every=25, backend="auto")
-        return DPrismConfig("cpu", model, LossConfig(over_points=32), train)
+        return DPrismConfig("cpu", model, LossConfig(over_points=32), train, ControlConfig(overlap_times=8, overlap_points=128))
     raise ValueError(f"unknown preset {name!r} (paper or cpu)")
 
 
@@ -102,7 +123,7 @@ def apply_overrides(cfg: DPrismConfig, overrides: dict) -> DPrismConfig:
             continue
         current = getattr(out, section, None)
         if current is None or not isinstance(values, dict):
-            raise ValueError(f"unknown D-Prism config section {section!r} (model, loss, train)")
+            raise ValueError(f"unknown D-Prism config section {section!r} (model, loss, train, control)")
         names = {f.name for f in fields(current)}
         bad = set(values) - names
         if bad:

@@ -1,10 +1,276 @@
-"""The adaptive-control hook (clone / merge / prune). The trainer calls `controller.step()` every
-`train.control_every` iterations of the main stage; `NoControl` leaves the primitive set as it is.
-A controller that changes the primitive count must rebuild the optimiser state it touches and
-return True so that the trainer rebuilds its parameter groups."""
+"""Adaptive control of the primitive set (D-Prism Sec. 3.2.3): clone, merge, prune.
+
+The trainer calls `step()` every `train.control_every` main-stage iterations. Every change goes
+through `remap()`, which rebuilds the primitive and Gaussian tensors from a row map and carries the
+Adam moments of kept rows over (new rows start at zero), so no optimiser state outlives the
+parameters it belonged to. Each operation is appended to <run_dir>/control_log.jsonl.
+"""
 from __future__ import annotations
+
+import json
+
+import numpy as np
+import torch
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from .config import ControlConfig
+from .primitives import inside_outside, sphere_angles, superquadric_points
+from .rotation import rotation_6d_to_matrix
 
 
 class NoControl:
     def step(self, trainer, iteration: int) -> bool:
         return False
+
+
+def sample_inside(e, s, n: int, gen: torch.Generator) -> torch.Tensor:
+    """n points inside each primitive, local coordinates [K, n, 3] (surface points scaled by u^(1/3))."""
+    dirs = torch.nn.functional.normalize(torch.randn(n, 3, generator=gen), dim=-1)
+    eta, omega = sphere_angles(dirs)
+    return superquadric_points(eta, omega, e, s) * torch.rand(e.shape[0], n, 1, generator=gen) ** (1 / 3)
+
+
+def overlap_matrix(T: torch.Tensor, R: torch.Tensor, e: torch.Tensor, s: torch.Tensor, n: int,
+                   gen: torch.Generator) -> np.ndarray:
+    """O[i, j] = share of points inside primitive i that are also inside j (O[i, i] = 0).
+    T [K, 3], R [K, 3, 3] posed; e [K, 2]; s [K, 3]."""
+    local = sample_inside(e, s, n, gen)  # [K, n, 3]
+    world = torch.einsum("kij,knj->kni", R, local) + T[:, None]  # [K, n, 3]
+    pts = world.reshape(-1, 3)
+    in_j = torch.einsum("kji,kmj->kmi", R, pts[None] - T[:, None])  # [K, K n, 3] in j's frame
+    inside = (inside_outside(in_j, e, s) <= 1).float().reshape(len(T), len(T), n)  # [j, i, n]
+    O = inside.mean(-1).T.numpy()  # [i, j]
+    np.fill_diagonal(O, 0.0)
+    return O
+
+
+def merge_groups(O: np.ndarray, tau: float) -> list[np.ndarray]:
+    """Edges from each primitive to its most-overlapping neighbour when above tau; groups are the
+    connected components with more than one member."""
+    K = len(O)
+    best = O.argmax(1)
+    keep = O[np.arange(K), best] > tau
+    graph = coo_matrix((np.ones(keep.sum()), (np.arange(K)[keep], best[keep])), shape=(K, K))
+    n, labels = connected_components(graph, directed=False)
+    return [np.nonzero(labels == g)[0] for g in range(n) if (labels == g).sum() > 1]
+
+
+def volume_jump_prune(volumes: np.ndarray, jump: float) -> np.ndarray:
+    """Boolean mask of primitives below the highest gap of more than `jump`x in the sorted volumes."""
+    order = np.argsort(volumes)
+    v = volumes[order]
+    ratios = v[1:] / np.maximum(v[:-1], 1e-12)
+    gaps = np.nonzero(ratios > jump)[0]
+    out = np.zeros(len(volumes), bool)
+    if len(gaps):
+        out[order[: gaps[-1] + 1]] = True
+    return out
+
+
+class AdaptiveControl:
+    def __init__(self, cfg: ControlConfig | None = None):
+        self.cfg = cfg or ControlConfig()
+        self.grad_accum = None
+        self.grad_count = 0
+        self.log: list[dict] = []
+
+    @classmethod
+    def from_config(cls, options: dict) -> "AdaptiveControl":
+        return cls(ControlConfig(**options))
+
+    def state(self) -> dict:
+        return {"log": self.log}
+
+    def load_state(self, state: dict) -> None:
+        self.log = list(state.get("log", []))
+
+    # ----- statistics -------------------------------------------------------------------
+    def observe(self, centre_grad: torch.Tensor | None) -> None:
+        """Accumulate per-Gaussian gradient magnitudes of the rendered centres."""
+        if centre_grad is None:
+            return
+        g = centre_grad.detach().norm(dim=-1)
+        if self.grad_accum is None or self.grad_accum.shape != g.shape:
+            self.grad_accum, self.grad_count = torch.zeros_like(g), 0
+        self.grad_accum += g
+        self.grad_count += 1
+
+    # ----- the three operations ------------------------------------------------------------
+    def clone_candidates(self, model) -> list[int]:
+        if self.grad_accum is None or self.grad_count == 0:
+            return []
+        mean = self.grad_accum / self.grad_count
+        prim = model.gaussians.primitive
+        high = torch.zeros(model.prims.K).index_add_(0, prim, (mean > self.cfg.tau_g).float())
+        total = torch.zeros(model.prims.K).index_add_(0, prim, torch.ones_like(mean))
+        return torch.nonzero(high / total.clamp_min(1) > self.cfg.tau_p).flatten().tolist()
+
+    def step(self, trainer, iteration: int) -> bool:
+        model, cfg = trainer.model, self.cfg
+        changed = False
+        with torch.no_grad():
+            if cfg.clone:
+                cands = self.clone_candidates(model)[: max(cfg.max_primitives - model.prims.K, 0)]
+                if cands:
+                    extent = float(np.ptp(trainer.data.motion_range, axis=0).max())
+                    shrink = [bool(model.prims.scale[k].max() > cfg.clone_max_scale * extent) for k in cands]
+                    self.clone(trainer, cands, shrink)
+                    self._record(trainer, iteration, "clone", cands, shrunk=[k for k, s in zip(cands, shrink) if s])
+                    changed = True
+            if cfg.merge and model.prims.K > 1:
+                merged = self.merge(trainer)
+                if merged:
+                    self._record(trainer, iteration, "merge", merged)
+                    changed = True
+            if cfg.prune and model.prims.K > 1:
+                pruned = self.prune(trainer)
+                if pruned:
+                    self._record(trainer, iteration, "prune", pruned)
+                    changed = True
+        self.grad_accum, self.grad_count = None, 0
+        return changed
+
+    @torch.no_grad()
+    def clone(self, trainer, prims: list[int], shrink: list[bool]) -> None:
+        model = trainer.model
+        K = model.prims.K
+        source = list(range(K)) + list(prims)
+        remap(trainer, source, fresh=[False] * K + [True] * len(prims))
+        for j, (k, s) in enumerate(zip(prims, shrink)):
+            if s:  # halve the largest axis of both the original and its clone
+                for row in (k, K + j):
+                    axis = int(model.prims.log_scale[row].argmax())
+                    model.prims.log_scale.data[row, axis] -= np.log(2.0)
+
+    @torch.no_grad()
+    def merge(self, trainer) -> list[list[int]]:
+        model, cfg = trainer.model, self.cfg
+        gen = torch.Generator().manual_seed(trainer.iteration)
+        times = np.linspace(0, 1, max(2, cfg.overlap_times))
+        e, s = model.prims.e, model.prims.scale
+        O = np.mean([overlap_matrix(p.T, rotation_6d_to_matrix(p.rot6d), e, s, cfg.overlap_points, gen)
+                     for p in (model.pose(float(t)) for t in times)], axis=0)
+        groups = merge_groups(O, cfg.merge_tau)
+        if not groups:
+            return []
+        vol = model.prims.volume().numpy()
+        drop, new_T = set(), {}
+        t_ref = 0.0
+        posed = model.pose(t_ref)
+        for g in groups:
+            largest = int(g[np.argmax(vol[g])])
+            members = [int(k) for k in g if k == largest or (vol[k] >= cfg.merge_drop_volume * vol[largest]
+                       and O[k, [m for m in g if m != k]].max() <= cfg.merge_drop_overlap)]
+            drop.update(int(k) for k in g if k != largest)
+            w = torch.tensor(vol[members] / vol[members].sum(), dtype=torch.float32)
+            T_obs = (w[:, None] * posed.T[members]).sum(0)
+            # back to canonical space with the inverse network (observation -> canonical)
+            back = model.inverse_offset(T_obs[None], t_ref)[0] if model.cfg.deform else posed.dT[largest]
+            new_T[largest] = T_obs - back
+        keep = [k for k in range(model.prims.K) if k not in drop]
+        for k, T in new_T.items():
+            model.prims.T.data[k] = T
+        remap(trainer, keep, fresh=[False] * len(keep))
+        return [[int(k) for k in g] for g in groups]
+
+    @torch.no_grad()
+    def prune(self, trainer) -> list[int]:
+        model, cfg = trainer.model, self.cfg
+        low = (model.prims.opacity < cfg.prune_opacity).numpy()
+        low |= volume_jump_prune(model.prims.volume().numpy(), cfg.prune_volume_jump)
+        if low.all():  # never remove everything: keep the most opaque
+            low[int(model.prims.opacity.argmax())] = False
+        removed = np.nonzero(low)[0].tolist()
+        if removed:
+            remap(trainer, [k for k in range(model.prims.K) if not low[k]], fresh=[False] * int((~low).sum()))
+        return removed
+
+    def _record(self, trainer, iteration: int, op: str, prims, **extra) -> None:
+        entry = {"iteration": iteration, "op": op, "primitives": prims, "K_after": trainer.model.prims.K, **extra}
+        self.log.append(entry)
+        with open(trainer.run_dir / "control_log.jsonl", "a") as f:
+            f.write(json.dumps(entry) + "\n")
+
+
+# ----- model surgery --------------------------------------------------------------------------
+
+PRIMITIVE_PARAMS = ("T", "log_scale", "rot6d", "e_raw", "opacity_raw")
+GAUSSIAN_PARAMS = ("bary_logits", "sh", "log_scale_offset", "quat_offset")
+
+
+def _take(t: torch.Tensor, rows: torch.Tensor, fill: torch.Tensor | None = None) -> torch.Tensor:
+    """t[rows] with rows == -1 filled by `fill` (zeros by default)."""
+    out = t[rows.clamp_min(0)].clone()
+    new = rows < 0
+    if new.any():
+        out[new] = 0 if fill is None else fill[new]
+    return out
+
+
+def remap(trainer, source: list[int], fresh: list[bool]) -> None:
+    """New primitive j copies old primitive source[j]. Its Gaussians are the old ones of source[j],
+    or, where fresh[j], newly sampled ones (colours copied from the source's). Adam moments follow
+    the rows they belong to; new rows start at zero."""
+    model = trainer.model
+    p, g = model.prims, model.gaussians
+    src = torch.tensor(source, dtype=torch.long)
+    old_state = {id(param): trainer.optimizer.state.get(param, None) for param in model.parameters()} if trainer.optimizer else {}
+    prim_rows = torch.tensor([k if not f else -1 for k, f in zip(source, fresh)], dtype=torch.long)
+    # Gaussians of the new set, as rows into the old set (-1 = newly sampled)
+    rng = np.random.default_rng(trainer.iteration + 7919 * len(source))
+    n_per = model.cfg.n_gs
+    rows, new_prim, faces, bary, sh_src = [], [], [], [], []
+    old_prim = g.primitive
+    for j, (k, f) in enumerate(zip(source, fresh)):
+        if f:
+            idx = torch.nonzero(old_prim == k).flatten()
+            pick = idx[torch.tensor(rng.integers(0, len(idx), n_per))]
+            rows.append(torch.full((n_per,), -1, dtype=torch.long))
+            faces.append(torch.tensor(rng.integers(0, p.faces.shape[0], n_per)))
+            bary.append(torch.tensor(np.log(rng.dirichlet(np.ones(3), n_per)), dtype=torch.float32))
+            sh_src.append(pick)
+        else:
+            idx = torch.nonzero(old_prim == k).flatten()
+            rows.append(idx)
+            faces.append(g.face[idx])
+            bary.append(g.bary_logits.data[idx])
+            sh_src.append(idx)
+        new_prim.append(torch.full((len(rows[-1]),), j, dtype=torch.long))
+    g_rows = torch.cat(rows)
+    sh_fill = g.sh.data[torch.cat(sh_src)]
+    with torch.no_grad():
+        for name in PRIMITIVE_PARAMS:
+            param = getattr(p, name)
+            param.data = param.data[src].clone()
+        g.face = torch.cat(faces)
+        g.primitive = torch.cat(new_prim)
+        g.bary_logits.data = torch.cat(bary)
+        g.sh.data = sh_fill.clone()
+        g.log_scale_offset.data = _take(g.log_scale_offset.data, g_rows)
+        quat_fill = torch.tensor([[1.0, 0, 0, 0]]).repeat(len(g_rows), 1)
+        g.quat_offset.data = _take(g.quat_offset.data, g_rows, quat_fill)
+        g.neighbours = _neighbours(g, p)
+    if not model.cfg.deform:
+        model.frame_dT.data = model.frame_dT.data[:, src].clone()
+        model.frame_dR.data = model.frame_dR.data[:, src].clone()
+    model.cfg.K = p.K
+    trainer.rebuild_optimizer_state(old_state, prim_rows, g_rows, src)
+
+
+def _neighbours(g, p) -> torch.Tensor:
+    """Three nearest fixed centres on the same primitive (on the unit icosphere), global indices."""
+    bary = torch.softmax(g.bary_logits.data, -1).numpy()
+    tri = p.ico_vertices[p.faces[g.face]].numpy()
+    pts = np.einsum("nk,nkd->nd", bary, tri)
+    prim = g.primitive.numpy()
+    out = np.zeros((len(prim), 3), dtype=np.int64)
+    for k in np.unique(prim):
+        sel = np.nonzero(prim == k)[0]
+        kk = min(4, len(sel))
+        _, idx = cKDTree(pts[sel]).query(pts[sel], k=kk)
+        idx = np.atleast_2d(idx)
+        idx = np.pad(idx, ((0, 0), (0, 4 - kk)), mode="edge") if kk < 4 else idx
+        out[sel] = sel[idx[:, 1:]]
+    return torch.tensor(out)

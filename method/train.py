@@ -82,6 +82,28 @@ class Trainer:
         self.optimizer = torch.optim.Adam(groups, eps=1e-15)
         self._stage = stage
 
+    def rebuild_optimizer_state(self, old_state: dict, prim_rows: torch.Tensor, gauss_rows: torch.Tensor,
+                                src: torch.Tensor) -> None:
+        """After adaptive control changed the primitive / Gaussian sets: a new Adam whose moments
+        are the old ones of the rows that were kept (new rows: zero); untouched parameters keep theirs."""
+        from .control import GAUSSIAN_PARAMS, PRIMITIVE_PARAMS, _take
+
+        self.build_optimizer()
+        m = self.model
+        rows = {id(getattr(m.prims, n)): prim_rows for n in PRIMITIVE_PARAMS}
+        rows.update({id(getattr(m.gaussians, n)): gauss_rows for n in GAUSSIAN_PARAMS})
+        for group in self.optimizer.param_groups:
+            for param in group["params"]:
+                old = old_state.get(id(param))
+                if not old:
+                    continue
+                if id(param) in rows:
+                    r = rows[id(param)]
+                    self.optimizer.state[param] = {"step": old["step"], "exp_avg": _take(old["exp_avg"], r),
+                                                   "exp_avg_sq": _take(old["exp_avg_sq"], r)}
+                elif old["exp_avg"].shape == param.shape:
+                    self.optimizer.state[param] = old
+
     # ----- one iteration ------------------------------------------------------------------
     def losses(self, i: int) -> dict[str, torch.Tensor]:
         cfg, m, d = self.cfg, self.model, self.data
@@ -90,10 +112,12 @@ class Trainer:
         out = m.render(d.cameras[i], t, self.bg, refine=stage == "refine", backend=self.backend,
                        sigma=cfg.loss.silhouette_sigma)
         posed = out["posed"]
+        main_progress = (self.iteration - cfg.train.warmup_iters) / max(cfg.train.main_iters, 1)
         L = {"gs": losses.loss_gs(out["rgb"], d.images[i], cfg.loss.ssim),
              "mask": cfg.loss.mask * losses.loss_mask(out["mask"], d.masks[i]),
-             "parsi": cfg.loss.parsi * losses.loss_parsi(m.prims.opacity),
-             "vol": cfg.loss.vol * losses.loss_vol(m.prims.e, m.prims.scale)}
+             "parsi": cfg.loss.parsi * losses.loss_parsi(m.prims.opacity)}
+        if stage == "warmup" or (stage == "main" and main_progress < cfg.loss.vol_until):
+            L["vol"] = cfg.loss.vol * losses.loss_vol(m.prims.e, m.prims.scale)
         if cfg.loss.over > 0:
             L["over"] = cfg.loss.over * losses.loss_over(self._inside_points(posed), posed.T,
                                                          rotation_6d_to_matrix(posed.rot6d), m.prims.e, m.prims.scale, m.prims.opacity)
@@ -104,7 +128,6 @@ class Trainer:
             dTs = torch.stack([o[0] for o in offs])
             rots = torch.stack([m.prims.rot6d + o[1] for o in offs])
             L["smooth"] = cfg.loss.smooth * losses.loss_smooth(dTs, rots)
-            main_progress = (self.iteration - cfg.train.warmup_iters) / max(cfg.train.main_iters, 1)
             if stage == "main" and main_progress < cfg.loss.trans_until:
                 L["trans"] = cfg.loss.trans * losses.loss_trans(posed.dT)
             if m.cfg.deform:
@@ -131,6 +154,10 @@ class Trainer:
         total = sum(L.values())
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
+        centres = getattr(self, "_last_centres", None)
+        if centres is not None and hasattr(self.controller, "observe"):
+            self.controller.observe(centres.grad)
+        self._last_centres = None
         self.optimizer.step()
         self.iteration += 1
         t = self.cfg.train
