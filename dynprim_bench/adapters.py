@@ -72,6 +72,12 @@ _REGISTRY: dict[str, Any] = {
     "static": "baselines.static:Static",
     "rigid": "baselines.rigid:Rigid",
     "dprism": "method.adapter:DPrismMethod",
+    "mesh_sequence": "baselines.mesh_sequence:MeshSequence",
+    "dgmesh": "baselines.dgmesh:DGMesh",
+    "tracks": "baselines.tracks:Tracks",
+    "shape_of_motion": "baselines.shape_of_motion:ShapeOfMotion",
+    "spgs": "baselines.spgs:SPGS",
+    "movingparts": "baselines.movingparts:MovingParts",
 }
 
 

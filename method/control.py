@@ -142,7 +142,7 @@ class AdaptiveControl:
             if s:  # halve the largest axis of both the original and its clone
                 for row in (k, K + j):
                     axis = int(model.prims.log_scale[row].argmax())
-                    model.prims.log_scale.data[row, axis] -= np.log(2.0)
+                    model.prims.log_scale.data[row, axis] -= np.log(2.0)  # halves the world scale too
 
     @torch.no_grad()
     def merge(self, trainer) -> list[list[int]]:

@@ -51,7 +51,8 @@ def loss_parsi(alpha: torch.Tensor) -> torch.Tensor:
 
 
 def loss_vol(e: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
-    """L_vol = mean over primitives of 1 / V (penalises vanishing primitives)."""
+    """L_vol = mean over primitives of 1 / V (penalises vanishing primitives). The trainer passes
+    the learnable, s_scene-free scales, so V is O(1) at initialisation."""
     return (1.0 / superquadric_volume(e, s).clamp_min(1e-8)).mean()
 
 

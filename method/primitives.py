@@ -68,14 +68,18 @@ def superquadric_volume(e: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
 
 
 class Primitives(nn.Module):
-    """K superquadrics: shape e1, e2 (sigmoid-bounded), scales s1..s3 (exp), 6D rotation R,
-    translation T (canonical space) and opacity alpha (sigmoid). x_world = rot(R) x + T."""
+    """K superquadrics: shape e1, e2 (sigmoid-bounded), scales s1..s3, 6D rotation R,
+    translation T (canonical space) and opacity alpha (sigmoid). x_world = rot(R) x + T.
+
+    As in DBW, the world scale is s_scene * exp(log_scale): the learnable scale stays O(1) and
+    s_scene sets the initial size (the paper's per-object s_scene)."""
 
     def __init__(self, T: torch.Tensor, scale: torch.Tensor, rot6d: torch.Tensor, e: torch.Tensor,
-                 opacity: torch.Tensor, ico_level: int = 1):
+                 opacity: torch.Tensor, ico_level: int = 1, s_scene: float = 1.0):
         super().__init__()
+        self.register_buffer("s_scene", torch.tensor(float(s_scene)))
         self.T = nn.Parameter(T.float())
-        self.log_scale = nn.Parameter(scale.float().log())
+        self.log_scale = nn.Parameter((scale.float() / s_scene).log())
         self.rot6d = nn.Parameter(rot6d.float())
         self.e_raw = nn.Parameter(torch.logit((e.float() - E_MIN) / (E_MAX - E_MIN)))
         self.opacity_raw = nn.Parameter(torch.logit(opacity.float().clamp(1e-4, 1 - 1e-4)))
@@ -95,7 +99,7 @@ class Primitives(nn.Module):
         scale = s_scene * rng.uniform(0.5, 1.5, size=(K, 3))
         rot = torch.tensor(rng.normal(size=(K, 6)))
         e = rng.uniform(0.5, 1.5, size=(K, 2))
-        return cls(torch.tensor(T), torch.tensor(scale), rot, torch.tensor(e), torch.full((K,), 0.9), ico_level)
+        return cls(torch.tensor(T), torch.tensor(scale), rot, torch.tensor(e), torch.full((K,), 0.9), ico_level, s_scene)
 
     @property
     def K(self) -> int:
@@ -107,7 +111,7 @@ class Primitives(nn.Module):
 
     @property
     def scale(self) -> torch.Tensor:
-        return self.log_scale.exp()
+        return self.s_scene * self.log_scale.exp()
 
     @property
     def opacity(self) -> torch.Tensor:
@@ -118,7 +122,12 @@ class Primitives(nn.Module):
         return superquadric_points(self.eta, self.omega, self.e, self.scale)
 
     def volume(self) -> torch.Tensor:
+        """World volume [K]."""
         return superquadric_volume(self.e, self.scale)
+
+    def unit_volume(self) -> torch.Tensor:
+        """Volume of the learnable (s_scene-free) superquadric, the V of L_vol."""
+        return superquadric_volume(self.e, self.log_scale.exp())
 
     def world_vertices(self, T: torch.Tensor, rot6d: torch.Tensor) -> torch.Tensor:
         """Vertices [K, V, 3] posed by translation T [K, 3] and 6D rotation rot6d [K, 6]."""

@@ -117,7 +117,7 @@ class Trainer:
              "mask": cfg.loss.mask * losses.loss_mask(out["mask"], d.masks[i]),
              "parsi": cfg.loss.parsi * losses.loss_parsi(m.prims.opacity)}
         if stage == "warmup" or (stage == "main" and main_progress < cfg.loss.vol_until):
-            L["vol"] = cfg.loss.vol * losses.loss_vol(m.prims.e, m.prims.scale)
+            L["vol"] = cfg.loss.vol * losses.loss_vol(m.prims.e, m.prims.log_scale.exp())
         if cfg.loss.over > 0:
             L["over"] = cfg.loss.over * losses.loss_over(self._inside_points(posed), posed.T,
                                                          rotation_6d_to_matrix(posed.rot6d), m.prims.e, m.prims.scale, m.prims.opacity)

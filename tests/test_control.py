@@ -84,7 +84,7 @@ def test_merge_takes_volume_weighted_T_and_the_largest_attributes(tiny_door, tmp
         # equal spheres r = 0.3 at distance 0.1 share (4r + d)(2r - d)^2 / (16 r^3) = 75% of their volume:
         # linked (> tau_o = 0.7) and both kept (< 80%)
         p.T.data[:] = torch.tensor([[0.0, 0, 0], [0.1, 0, 0], [3.0, 3.0, 3.0]])
-        p.log_scale.data[:] = torch.log(torch.tensor([[0.3] * 3, [0.3] * 3, [0.2] * 3]))
+        p.log_scale.data[:] = torch.log(torch.tensor([[0.3] * 3, [0.3] * 3, [0.2] * 3]) / p.s_scene)
         p.e_raw.data[:] = 0.0  # e = 1: spheres
         p.rot6d.data[:] = torch.tensor([1.0, 0, 0, 0, 1, 0])
         for net in (tr.model.deform, tr.model.inverse):  # back to "no motion" so the expected T is exact
@@ -103,7 +103,7 @@ def test_merge_takes_volume_weighted_T_and_the_largest_attributes(tiny_door, tmp
     _check_optimizer_matches(tr)
     with torch.no_grad():  # a sphere inside another (overlap ~100% > 80%) is dropped, not averaged in
         tr.model.prims.T.data[:] = torch.tensor([[0.0, 0, 0], [0.02, 0, 0]])
-        tr.model.prims.log_scale.data[1] = np.log(0.2)
+        tr.model.prims.log_scale.data[1] = np.log(0.2 / float(tr.model.prims.s_scene))
     assert tr.controller.merge(tr) == [[0, 1]]
     np.testing.assert_allclose(tr.model.prims.T.data[0].numpy(), [0, 0, 0], atol=1e-6)
 
