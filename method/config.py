@@ -53,6 +53,7 @@ class TrainConfig:
     main_iters: int = 60_000
     refine_iters: int = 60_000
     lr_primitive: float = 1e-3
+    lr_opacity_scale: float = 1.0  # opacity lr = lr_primitive x this (ours; < 1 lets shapes settle first)
     lr_deform: float = 8e-4
     lr_sh: float = 2.5e-3
     lr_gaussian: float = 1e-3  # refinement-only Gaussian parameters (before the x0.01 below)

@@ -65,7 +65,8 @@ class Trainer:
         t, m, stage = self.cfg.train, self.model, self.stage()
         scale = t.refine_lr_scale if stage == "refine" else 1.0
         p, g = m.prims, m.gaussians
-        groups = [{"params": [p.e_raw, p.log_scale, p.opacity_raw], "lr": t.lr_primitive * scale, "name": "shape"},
+        groups = [{"params": [p.e_raw, p.log_scale], "lr": t.lr_primitive * scale, "name": "shape"},
+                  {"params": [p.opacity_raw], "lr": t.lr_primitive * t.lr_opacity_scale * scale, "name": "opacity"},
                   {"params": [g.sh], "lr": t.lr_sh * scale, "name": "sh"}]
         if stage != "refine":
             groups.append({"params": [p.T, p.rot6d], "lr": t.lr_primitive, "name": "pose"})
@@ -161,7 +162,8 @@ class Trainer:
         self.optimizer.step()
         self.iteration += 1
         t = self.cfg.train
-        if (self.stage() == "main" and t.control_every > 0 and (self.iteration - t.warmup_iters) % t.control_every == 0
+        done_main = self.iteration - t.warmup_iters
+        if (self.stage() == "main" and t.control_every > 0 and done_main > 0 and done_main % t.control_every == 0
                 and self.iteration < t.warmup_iters + t.main_iters):
             if self.controller.step(self, self.iteration):
                 self.build_optimizer()
