@@ -78,6 +78,6 @@ class DPrism(nn.Module):
         if with_mask:
             K, V = posed.vertices.shape[:2]
             all_faces = (faces[None] + torch.arange(K)[:, None, None] * V).reshape(-1, 3)
-            face_alpha = self.prims.opacity.repeat_interleave(faces.shape[0])
-            out["mask"] = render_silhouette(posed.vertices.reshape(-1, 3), all_faces, face_alpha, cam, sigma, backend)
+            group = torch.arange(K).repeat_interleave(faces.shape[0])
+            out["mask"] = render_silhouette(posed.vertices.reshape(-1, 3), all_faces, group, self.prims.opacity, cam, sigma, backend)
         return out

@@ -192,23 +192,28 @@ def _sil_scene(seed):
     V2 = torch.tensor(m.vertices, dtype=torch.float32) * 0.2 + torch.tensor([0.4, 0.0, 0.1])
     verts = torch.cat([V, V2])
     faces = torch.cat([torch.tensor(m.faces), torch.tensor(m.faces) + len(V)])
-    alpha = torch.rand(len(faces), generator=g) * 0.5 + 0.4
+    group = torch.arange(2).repeat_interleave(len(m.faces))
+    alpha = torch.rand(2, generator=g) * 0.5 + 0.4
     cam = Camera.from_gl(look_at(np.array([2.0, 2.0, 1.0]), np.zeros(3)), intrinsics(40, 36, 0.69), 40, 36)
-    return verts, faces, alpha, cam
+    return verts, faces, group, alpha, cam
 
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_tile_silhouette_matches_brute_force_and_compiled(seed):
-    verts, faces, alpha, cam = _sil_scene(seed)
+    verts, faces, group, alpha, cam = _sil_scene(seed)
     w = [torch.rand(cam.height, cam.width, generator=torch.Generator().manual_seed(5))]
-    (m_t,), g_t = _grads(lambda v, a: (soft_silhouette(v, faces, a, cam, 1.0),), [verts, alpha], w)
-    (m_b,), g_b = _grads(lambda v, a: (soft_silhouette_brute_force(v, faces, a, cam, 1.0),), [verts, alpha], w)
-    # faces farther than ln(1e4) sigma from a tile are skipped: their a_k < 1e-4 (stated tolerance)
+    (m_t,), g_t = _grads(lambda v, a: (soft_silhouette(v, faces, group, a, cam, 1.0),), [verts, alpha], w)
+    (m_b,), g_b = _grads(lambda v, a: (soft_silhouette_brute_force(v, faces, group, a, cam, 1.0),), [verts, alpha], w)
+    # faces farther than ln(1e4) sigma from a tile are skipped: their a < 1e-4 (stated tolerance)
     torch.testing.assert_close(m_t, m_b, atol=1e-3, rtol=0)
     torch.testing.assert_close(g_t[0], g_b[0], atol=0.05, rtol=1e-3)
     assert 0.05 < m_t.mean() < 0.9
+    # inside a primitive the mask is exactly its opacity, and no pile of faces pushes it past the
+    # union of the two primitives
+    assert (m_t >= alpha.min() - 1e-5).float().mean() > 0.02
+    assert float(m_t.max()) <= float(1 - (1 - alpha).prod()) + 1e-5
     if cpu_ext.available():
-        (m_c,), g_c = _grads(lambda v, a: (cpu_ext.soft_silhouette_cpp(v, faces, a, cam, 1.0),), [verts, alpha], w)
+        (m_c,), g_c = _grads(lambda v, a: (cpu_ext.soft_silhouette_cpp(v, faces, group, a, cam, 1.0),), [verts, alpha], w)
         torch.testing.assert_close(m_c, m_t, atol=1e-5, rtol=0)
         for a, b in zip(g_c, g_t):
             torch.testing.assert_close(a, b, atol=1e-3, rtol=1e-3)

@@ -41,9 +41,11 @@ def render_gaussians(means, covs, opacities, colours, cam: Camera, bg: torch.Ten
     return rasterize_tiles(project_gaussians(means, covs, opacities, colours, cam), cam, bg)
 
 
-def render_silhouette(vertices, faces, face_alpha, cam: Camera, sigma: float, backend: str = "torch") -> torch.Tensor:
+def render_silhouette(vertices, faces, face_group, alpha, cam: Camera, sigma: float, backend: str = "torch") -> torch.Tensor:
+    """Soft mask [H, W] of meshes (vertices [V, 3], faces [F, 3]) grouped into primitives
+    (face_group [F]) with opacities alpha [G]."""
     if backend in ("cpp", "gsplat"):
         from . import cpu_ext
         if cpu_ext.available():
-            return cpu_ext.soft_silhouette_cpp(vertices, faces, face_alpha, cam, sigma)
-    return soft_silhouette(vertices, faces, face_alpha, cam, sigma)
+            return cpu_ext.soft_silhouette_cpp(vertices, faces, face_group, alpha, cam, sigma)
+    return soft_silhouette(vertices, faces, face_group, alpha, cam, sigma)

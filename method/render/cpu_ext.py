@@ -64,19 +64,19 @@ class _Splat(torch.autograd.Function):
 
 class _Silhouette(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, tri, alpha, lists, sigma, H, W, tile):
-        tri, alpha = tri.contiguous().float(), alpha.contiguous().float()
-        mask = _module.silhouette_forward(tri, alpha, lists.contiguous(), sigma, H, W, tile)
-        ctx.save_for_backward(tri, alpha, lists, mask)
+    def forward(ctx, tri, group, alpha, lists, sigma, H, W, tile):
+        tri, alpha, group = tri.contiguous().float(), alpha.contiguous().float(), group.contiguous().long()
+        mask = _module.silhouette_forward(tri, group, alpha, lists.contiguous(), sigma, H, W, tile)
+        ctx.save_for_backward(tri, group, alpha, lists, mask)
         ctx.dims = (sigma, H, W, tile)
         return mask
 
     @staticmethod
     def backward(ctx, grad_mask):
-        tri, alpha, lists, mask = ctx.saved_tensors
+        tri, group, alpha, lists, mask = ctx.saved_tensors
         sigma, H, W, tile = ctx.dims
-        d_tri, d_alpha = _module.silhouette_backward(tri, alpha, lists, sigma, mask, grad_mask.contiguous(), H, W, tile)
-        return d_tri, d_alpha, None, None, None, None, None
+        d_tri, d_alpha = _module.silhouette_backward(tri, group, alpha, lists, sigma, mask, grad_mask.contiguous(), H, W, tile)
+        return d_tri, None, d_alpha, None, None, None, None, None
 
 
 def rasterize_tiles_cpp(p: Projected, cam: Camera, bg: torch.Tensor, tile: int = 16):
@@ -84,9 +84,9 @@ def rasterize_tiles_cpp(p: Projected, cam: Camera, bg: torch.Tensor, tile: int =
     return _Splat.apply(p.means2d, p.conics, p.opacities, p.colours, lists, bg, cam.height, cam.width, tile)
 
 
-def soft_silhouette_cpp(vertices, faces, face_alpha, cam: Camera, sigma: float, tile: int = 16) -> torch.Tensor:
-    tri, alpha = _project_faces(vertices, faces, face_alpha, cam)
+def soft_silhouette_cpp(vertices, faces, face_group, alpha, cam: Camera, sigma: float, tile: int = 16) -> torch.Tensor:
+    tri, group = _project_faces(vertices, faces, face_group, cam)
     if tri.shape[0] == 0:
         return torch.zeros(cam.height, cam.width)
     lists = face_tile_lists(tri, cam.width, cam.height, tile, CUTOFF * sigma)
-    return _Silhouette.apply(tri, alpha, lists, float(sigma), cam.height, cam.width, tile)
+    return _Silhouette.apply(tri, group, alpha, lists, float(sigma), cam.height, cam.width, tile)

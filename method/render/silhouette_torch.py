@@ -1,10 +1,13 @@
-"""Soft silhouette of triangle meshes (DBW / SoftRas style) in pure PyTorch, for L_mask.
+"""Soft silhouette of the primitive meshes (DBW / SoftRas style) in pure PyTorch, for L_mask.
 
-Per pixel p and face k: a_k = exp(-max(d_k(p), 0) / sigma) * alpha_{prim(k)}, with d_k the signed
-2D distance from p to the projected triangle (negative inside); mask = 1 - prod_k (1 - a_k).
-Faces with a vertex behind the near plane are dropped. `soft_silhouette` bins faces into tiles
-(a face is kept for a tile when its box, grown by the distance where a_k < 1e-4, touches it);
-`soft_silhouette_brute_force` evaluates every face at every pixel. They agree to ~1e-4.
+Per pixel p and primitive j: d_j(p) = min over j's faces of the signed 2D distance from p to the
+projected triangle (negative inside), a_j = exp(-max(d_j, 0) / sigma) * alpha_j, and
+mask = 1 - prod_j (1 - a_j). Taking the distance to each primitive's silhouette (rather than
+multiplying one factor per face, as SoftRas does with a far smaller sigma) keeps a primitive made of
+hundreds of faces from inflating the mask. Faces with a vertex behind the near plane are dropped.
+`soft_silhouette` bins faces into tiles (a face is kept for a tile when its box, grown by the
+distance where a_j < 1e-4, touches it); `soft_silhouette_brute_force` evaluates every face at
+every pixel. They agree to ~1e-4.
 """
 from __future__ import annotations
 
@@ -17,12 +20,12 @@ from .camera import Camera
 CUTOFF = math.log(1e4)  # a_k < 1e-4 beyond CUTOFF * sigma
 
 
-def _project_faces(vertices: torch.Tensor, faces: torch.Tensor, face_alpha: torch.Tensor, cam: Camera):
+def _project_faces(vertices: torch.Tensor, faces: torch.Tensor, face_group: torch.Tensor, cam: Camera):
     x = cam.to_camera(vertices)
     uv = cam.project(x)
     tri = uv[faces]  # [F, 3, 2]
     ok = (x[faces][..., 2] > cam.near).all(-1)
-    return tri[ok], face_alpha[ok]
+    return tri[ok], face_group[ok]
 
 
 def _signed_distance(pix: torch.Tensor, tri: torch.Tensor) -> torch.Tensor:
@@ -38,19 +41,26 @@ def _signed_distance(pix: torch.Tensor, tri: torch.Tensor) -> torch.Tensor:
     return torch.where(inside, -dist, dist)
 
 
-def _coverage(pix, tri, alpha, sigma):
+def _coverage(pix, tri, group, valid, alpha, sigma):
+    """pix [B, P, 2]; tri [B, M, 3, 2]; group [B, M] primitive of each face; valid [B, M]; alpha [G]."""
     d = _signed_distance(pix, tri)
-    a = torch.exp(-d.clamp_min(0) / sigma) * alpha[:, None, :]
+    d = torch.where(valid[:, None, :], d, torch.full_like(d, float("inf")))
+    G = alpha.shape[0]
+    dmin = torch.full(d.shape[:2] + (G,), float("inf")).scatter_reduce(
+        2, group[:, None, :].expand_as(d), d, reduce="amin", include_self=True)  # [B, P, G]
+    present = torch.isfinite(dmin)
+    a = torch.where(present, torch.exp(-dmin.clamp_min(0).nan_to_num(posinf=0.0) / sigma) * alpha, torch.zeros_like(dmin))
     return 1 - torch.prod(1 - a.clamp_max(1 - 1e-6), dim=-1)
 
 
-def soft_silhouette_brute_force(vertices, faces, face_alpha, cam: Camera, sigma: float) -> torch.Tensor:
-    """vertices [V, 3] world, faces [F, 3], face_alpha [F] -> mask [H, W]."""
-    tri, alpha = _project_faces(vertices, faces, face_alpha, cam)
+def soft_silhouette_brute_force(vertices, faces, face_group, alpha, cam: Camera, sigma: float) -> torch.Tensor:
+    """vertices [V, 3] world, faces [F, 3], face_group [F] (primitive index), alpha [G] -> mask [H, W]."""
+    tri, group = _project_faces(vertices, faces, face_group, cam)
     pix = cam.pixel_centres().reshape(1, -1, 2)
     if tri.shape[0] == 0:
         return torch.zeros(cam.height, cam.width)
-    return _coverage(pix, tri[None], alpha[None], sigma).reshape(cam.height, cam.width)
+    valid = torch.ones(1, tri.shape[0], dtype=torch.bool)
+    return _coverage(pix, tri[None], group[None], valid, alpha, sigma).reshape(cam.height, cam.width)
 
 
 def face_tile_lists(tri: torch.Tensor, width: int, height: int, tile: int, grow: float) -> torch.Tensor:
@@ -70,10 +80,10 @@ def face_tile_lists(tri: torch.Tensor, width: int, height: int, tile: int, grow:
     return torch.where(valid, order, torch.full_like(order, -1))
 
 
-def soft_silhouette(vertices, faces, face_alpha, cam: Camera, sigma: float, tile: int = 16,
+def soft_silhouette(vertices, faces, face_group, alpha, cam: Camera, sigma: float, tile: int = 16,
                     max_batch_elems: int = 2 ** 22) -> torch.Tensor:
     """Tile-binned soft silhouette; same inputs and output as the brute-force version."""
-    tri, alpha = _project_faces(vertices, faces, face_alpha, cam)
+    tri, group = _project_faces(vertices, faces, face_group, cam)
     H, W = cam.height, cam.width
     tiles_x, tiles_y = math.ceil(W / tile), math.ceil(H / tile)
     if tri.shape[0] == 0:
@@ -95,8 +105,7 @@ def soft_silhouette(vertices, faces, face_alpha, cam: Camera, sigma: float, tile
         batch = active[i:j]
         idx = lists[batch, : int(counts[batch].max())]
         safe = idx.clamp_min(0)
-        a = torch.where(idx >= 0, alpha[safe], torch.zeros_like(alpha[safe]))
-        pieces.append(_coverage(pix[batch], tri[safe], a, sigma))
+        pieces.append(_coverage(pix[batch], tri[safe], group[safe], idx >= 0, alpha, sigma))
         which.append(batch)
         i = j
     if pieces:

@@ -178,30 +178,49 @@ inline float tri_distance(const float* tri, float x, float y, float* grad, bool&
 }
 }  // namespace
 
-// tri [F,3,2] pixels, alpha [F], lists [n_tiles, M] -> mask [H,W]
-torch::Tensor silhouette_forward(torch::Tensor tri, torch::Tensor alpha, torch::Tensor lists, double sigma,
-                                 int64_t H, int64_t W, int64_t tile) {
-  const int n_tiles = lists.size(0), M = lists.size(1), tiles_x = (W + tile - 1) / tile;
+// Per pixel and primitive g: d_g = min over g's faces of the signed distance, a_g = exp(-max(d_g,0)/sigma) alpha_g,
+// mask = 1 - prod_g (1 - a_g). tri [F,3,2] pixels, group [F] (primitive of each face), alpha [G],
+// lists [n_tiles, M] -> mask [H,W]
+namespace {
+// nearest face of each primitive at one pixel; returns the primitives seen in `seen`
+inline void nearest_per_group(const float* tr, const int64_t* grp, const int64_t* list, int M, float x, float y,
+                              std::vector<float>& dmin, std::vector<int64_t>& arg, std::vector<int>& seen) {
+  float grad[6];
+  bool inside;
+  seen.clear();
+  for (int j = 0; j < M && list[j] >= 0; ++j) {
+    const int64_t f = list[j];
+    const int64_t g = grp[f];
+    const float d = tri_distance(tr + 6 * f, x, y, grad, inside);
+    if (arg[g] < 0) { seen.push_back((int)g); dmin[g] = d; arg[g] = f; }
+    else if (d < dmin[g]) { dmin[g] = d; arg[g] = f; }
+  }
+}
+}  // namespace
+
+torch::Tensor silhouette_forward(torch::Tensor tri, torch::Tensor group, torch::Tensor alpha, torch::Tensor lists,
+                                 double sigma, int64_t H, int64_t W, int64_t tile) {
+  const int n_tiles = lists.size(0), M = lists.size(1), tiles_x = (W + tile - 1) / tile, G = alpha.size(0);
   auto mask = torch::zeros({H, W});
   const float *tr = tri.data_ptr<float>(), *al = alpha.data_ptr<float>();
-  const int64_t* L = lists.data_ptr<int64_t>();
+  const int64_t *L = lists.data_ptr<int64_t>(), *grp = group.data_ptr<int64_t>();
   float* out = mask.data_ptr<float>();
   const float inv_sigma = 1.f / (float)sigma;
-#pragma omp parallel for schedule(static, 1)  // static: a fixed tile-to-thread map keeps the gradient sums deterministic
+#pragma omp parallel for schedule(static, 1)
   for (int t = 0; t < n_tiles; ++t) {
     const int64_t* list = L + (int64_t)t * M;
-    float grad[6];
+    std::vector<float> dmin(G);
+    std::vector<int64_t> arg(G, -1);
+    std::vector<int> seen;
     for (int p = 0; p < tile * tile; ++p) {
       int px, py;
       tile_pixel(t, p, tiles_x, tile, px, py);
       if (px >= W || py >= H) continue;
+      nearest_per_group(tr, grp, list, M, px + 0.5f, py + 0.5f, dmin, arg, seen);
       float keep = 1.f;
-      bool inside;
-      for (int j = 0; j < M && list[j] >= 0; ++j) {
-        const int64_t f = list[j];
-        const float d = tri_distance(tr + 6 * f, px + 0.5f, py + 0.5f, grad, inside);
-        const float a = std::min(1.f - 1e-6f, std::exp(-std::max(d, 0.f) * inv_sigma) * al[f]);
-        keep *= 1.f - a;
+      for (int g : seen) {
+        keep *= 1.f - std::min(1.f - 1e-6f, std::exp(-std::max(dmin[g], 0.f) * inv_sigma) * al[g]);
+        arg[g] = -1;
       }
       out[(int64_t)py * W + px] = 1.f - keep;
     }
@@ -209,49 +228,55 @@ torch::Tensor silhouette_forward(torch::Tensor tri, torch::Tensor alpha, torch::
   return mask;
 }
 
-std::vector<torch::Tensor> silhouette_backward(torch::Tensor tri, torch::Tensor alpha, torch::Tensor lists, double sigma,
-                                               torch::Tensor mask, torch::Tensor grad_mask, int64_t H, int64_t W, int64_t tile) {
-  const int F = tri.size(0), n_tiles = lists.size(0), M = lists.size(1), tiles_x = (W + tile - 1) / tile;
+std::vector<torch::Tensor> silhouette_backward(torch::Tensor tri, torch::Tensor group, torch::Tensor alpha,
+                                               torch::Tensor lists, double sigma, torch::Tensor mask,
+                                               torch::Tensor grad_mask, int64_t H, int64_t W, int64_t tile) {
+  const int F = tri.size(0), n_tiles = lists.size(0), M = lists.size(1), tiles_x = (W + tile - 1) / tile, G = alpha.size(0);
   const int n_threads = omp_get_max_threads();
-  std::vector<std::vector<float>> gt(n_threads, std::vector<float>(6 * F)), ga(n_threads, std::vector<float>(F));
+  std::vector<std::vector<float>> gt(n_threads, std::vector<float>(6 * F)), ga(n_threads, std::vector<float>(G));
   const float *tr = tri.data_ptr<float>(), *al = alpha.data_ptr<float>(), *mk = mask.data_ptr<float>(), *gm = grad_mask.data_ptr<float>();
-  const int64_t* L = lists.data_ptr<int64_t>();
+  const int64_t *L = lists.data_ptr<int64_t>(), *grp = group.data_ptr<int64_t>();
   const float inv_sigma = 1.f / (float)sigma;
-#pragma omp parallel for schedule(static, 1)  // static: a fixed tile-to-thread map keeps the gradient sums deterministic
+#pragma omp parallel for schedule(static, 1)
   for (int t = 0; t < n_tiles; ++t) {
     const int tid = omp_get_thread_num();
     float *dtri = gt[tid].data(), *dal = ga[tid].data();
     const int64_t* list = L + (int64_t)t * M;
+    std::vector<float> dmin(G);
+    std::vector<int64_t> arg(G, -1);
+    std::vector<int> seen;
     float grad[6];
+    bool inside;
     for (int p = 0; p < tile * tile; ++p) {
       int px, py;
       tile_pixel(t, p, tiles_x, tile, px, py);
       if (px >= W || py >= H) continue;
       const int64_t pix = (int64_t)py * W + px;
-      const float g = gm[pix], keep = 1.f - mk[pix];
-      if (g == 0.f) continue;
-      bool inside;
-      for (int j = 0; j < M && list[j] >= 0; ++j) {
-        const int64_t f = list[j];
-        const float d = tri_distance(tr + 6 * f, px + 0.5f, py + 0.5f, grad, inside);
+      const float g_out = gm[pix], keep = 1.f - mk[pix];
+      nearest_per_group(tr, grp, list, M, px + 0.5f, py + 0.5f, dmin, arg, seen);
+      for (int g : seen) {
+        const int64_t f = arg[g];
+        arg[g] = -1;
+        if (g_out == 0.f) continue;
+        const float d = dmin[g];
         const float e = std::exp(-std::max(d, 0.f) * inv_sigma);
-        const float raw = e * al[f];
-        if (raw >= 1.f - 1e-6f) continue;
-        // d mask / d a_f = prod_{k != f} (1 - a_k) = keep / (1 - a_f)
-        const float dL_da = g * keep / (1.f - raw);
-        dal[f] += dL_da * e;
+        const float raw = e * al[g];
+        if (raw >= 1.f - 1e-6f) continue;  // clamped: no gradient
+        const float dL_da = g_out * keep / (1.f - raw);  // d mask / d a_g = prod_{k != g} (1 - a_k)
+        dal[g] += dL_da * e;
         if (d > 0.f) {
+          tri_distance(tr + 6 * f, px + 0.5f, py + 0.5f, grad, inside);
           const float dL_dd = dL_da * (-raw * inv_sigma);
           for (int i = 0; i < 6; ++i) dtri[6 * f + i] += dL_dd * grad[i];
         }
       }
     }
   }
-  auto d_tri = torch::zeros({F, 3, 2}), d_alpha = torch::zeros({F});
+  auto d_tri = torch::zeros({F, 3, 2}), d_alpha = torch::zeros({G});
   float *a = d_tri.data_ptr<float>(), *bb = d_alpha.data_ptr<float>();
   for (int tid = 0; tid < n_threads; ++tid) {
     for (int i = 0; i < 6 * F; ++i) a[i] += gt[tid][i];
-    for (int i = 0; i < F; ++i) bb[i] += ga[tid][i];
+    for (int i = 0; i < G; ++i) bb[i] += ga[tid][i];
   }
   return {d_tri, d_alpha};
 }
