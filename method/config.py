@@ -44,6 +44,7 @@ class LossConfig:
     vol_until: float = 1.0  # L_vol is applied during warm-up and this fraction of the main stage
     over_points: int = 64  # points sampled inside each primitive for L_over
     silhouette_sigma: float = 1.0  # soft-silhouette edge width, pixels at the training resolution
+    silhouette_sigma_start: float | None = None  # ours: anneal geometrically from this width during the main stage
 
 
 @dataclass
@@ -105,10 +106,14 @@ def preset(name: str, object_name: str | None = None) -> DPrismConfig:
         return DPrismConfig("paper", ModelConfig(K=K, n_gs=n_gs, s_scene=s_scene), LossConfig(), TrainConfig(), ControlConfig())
     if name == "cpu":
         model = ModelConfig(K=K, n_gs=120, s_scene=s_scene, ico_level=1, sh_degree=1, net_width=128)
-        train = TrainConfig(resolution=64, warmup_iters=150, main_iters=1_500, refine_iters=200,
-                            lr_primitive=1e-2, lr_deform=1e-3, lr_sh=1e-2, lr_gaussian=1e-2, refine_lr_scale=0.1,
-                            control_every=250, ckpt_every=250, log_every=25, backend="auto")
-        return DPrismConfig("cpu", model, LossConfig(over_points=32), train, ControlConfig(overlap_times=8, overlap_points=128))
+        # A short schedule needs faster rates; opacities move 10x slower than shapes so that
+        # primitives settle before the mask and parsimony losses fade them, and L_vol acts only
+        # during the warm-up ("early in optimisation").
+        train = TrainConfig(resolution=64, warmup_iters=400, main_iters=1_300, refine_iters=100,
+                            lr_primitive=5e-3, lr_opacity_scale=0.1, lr_deform=1e-3, lr_sh=1e-2, lr_gaussian=1e-2,
+                            refine_lr_scale=0.1, control_every=250, ckpt_every=250, log_every=25, backend="auto")
+        loss = LossConfig(over_points=32, vol_until=0.0)
+        return DPrismConfig("cpu", model, loss, train, ControlConfig(overlap_times=8, overlap_points=128))
     raise ValueError(f"unknown preset {name!r} (paper or cpu)")
 
 

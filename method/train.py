@@ -111,7 +111,7 @@ class Trainer:
         t = float(d.times[i])
         stage = self.stage()
         out = m.render(d.cameras[i], t, self.bg, refine=stage == "refine", backend=self.backend,
-                       sigma=cfg.loss.silhouette_sigma)
+                       sigma=self.silhouette_sigma())
         posed = out["posed"]
         main_progress = (self.iteration - cfg.train.warmup_iters) / max(cfg.train.main_iters, 1)
         L = {"gs": losses.loss_gs(out["rgb"], d.images[i], cfg.loss.ssim),
@@ -135,6 +135,15 @@ class Trainer:
                 back = m.inverse_offset((m.prims.T + posed.dT).detach(), t)
                 L["back"] = cfg.loss.back * losses.loss_back(posed.dT.detach(), back)
         return L
+
+    def silhouette_sigma(self) -> float:
+        """The soft-silhouette width now: `silhouette_sigma`, or a geometric anneal from
+        `silhouette_sigma_start` during warm-up and the first half of the main stage."""
+        lc, t = self.cfg.loss, self.cfg.train
+        if not lc.silhouette_sigma_start:
+            return lc.silhouette_sigma
+        frac = min(max(self.iteration / max(t.warmup_iters + 0.5 * t.main_iters, 1), 0.0), 1.0)
+        return float(lc.silhouette_sigma_start * (lc.silhouette_sigma / lc.silhouette_sigma_start) ** frac)
 
     def _inside_points(self, posed) -> torch.Tensor:
         """cfg.loss.over_points random points inside each posed primitive (star-shaped: scale
