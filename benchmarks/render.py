@@ -66,7 +66,7 @@ def bench_splat(n, res, floor_rate):
             p = project_gaussians(m, covs, opac, c, cam)
             img, alpha = impl(p, cam, bg)
             (img.sum() + alpha.sum()).backward()
-        out[name] = timed(run, reps=2 if name == "torch" else 5)
+        out[name] = timed(run, reps=1 if name == "torch" else 5)
     p = project_gaussians(means, covs, opac, cols, cam)
     lists, _, _ = tile_lists(p, cam, 16)
     pairs = int((lists >= 0).sum()) * 256
@@ -80,7 +80,8 @@ def bench_silhouette(res, floor_rate, K=20):
     base = torch.tensor(m.vertices, dtype=torch.float32)
     verts = torch.cat([base * 0.12 + (torch.rand(3, generator=g) - 0.5) for _ in range(K)])
     faces = torch.cat([torch.tensor(m.faces) + k * len(base) for k in range(K)])
-    alpha = torch.full((len(faces),), 0.8)
+    group = torch.arange(K).repeat_interleave(len(m.faces))
+    alpha = torch.full((K,), 0.8)
     cam = Camera.from_gl(look_at(np.array([2.2, 2.2, 1.6]), np.zeros(3)), intrinsics(res, res, 0.69), res, res)
     out = {}
     impls = {"torch": soft_silhouette}
@@ -89,9 +90,9 @@ def bench_silhouette(res, floor_rate, K=20):
     for name, impl in impls.items():
         def run():
             v = verts.clone().requires_grad_(True)
-            impl(v, faces, alpha, cam, 1.0).sum().backward()
-        out[name] = timed(run, reps=2 if name == "torch" else 5)
-    tri, _ = _project_faces(verts, faces, alpha, cam)
+            impl(v, faces, group, alpha, cam, 1.0).sum().backward()
+        out[name] = timed(run, reps=1 if name == "torch" else 5)
+    tri, _ = _project_faces(verts, faces, group, cam)
     pairs = int((face_tile_lists(tri, res, res, 16, CUTOFF) >= 0).sum()) * 256
     out["floor"] = pairs * 60 / floor_rate
     return out
@@ -102,12 +103,15 @@ def main() -> None:
     print(f"cores: {os.cpu_count()}  torch {torch.__version__}  compiled kernels: {cpu_ext.available()}  "
           f"floor rate: {rate / 1e9:.1f} GFLOP/s")
     print(f"{'case':36s} {'torch s':>9s} {'cpp s':>9s} {'ratio':>7s} {'floor s':>9s}")
+    only = os.environ.get("BENCH_ONLY", "")
     cases = [("splat 20k Gaussians 128^2", lambda: bench_splat(20_000, 128, rate)),
              ("splat 20k Gaussians 256^2", lambda: bench_splat(20_000, 256, rate)),
              ("splat 100k Gaussians 256^2", lambda: bench_splat(100_000, 256, rate)),
              ("silhouette 20 primitives 128^2", lambda: bench_silhouette(128, rate)),
              ("silhouette 20 primitives 256^2", lambda: bench_silhouette(256, rate))]
     for name, fn in cases:
+        if only and only not in name:
+            continue
         r = fn()
         cpp = r.get("cpp", float("nan"))
         print(f"{name:36s} {r['torch']:9.3f} {cpp:9.3f} {r['torch'] / cpp:7.1f} {r['floor']:9.4f}")

@@ -65,7 +65,9 @@ def markdown(table: pd.DataFrame) -> str:
             pivot = m.pivot_table(index=["source", "method"], columns="object", values="value", aggfunc="first")
             pivot = pivot.reindex(columns=[o for o in ("rubiks_cube", "treasure_box", "door", "pliers", "folding_chair", "sunglasses") if o in pivot.columns]
                                   + [o for o in pivot.columns if o not in ("rubiks_cube", "treasure_box", "door", "pliers", "folding_chair", "sunglasses")])
-            out += [f"### {metric} ({arrow})", "", pivot.reset_index().to_markdown(index=False, floatfmt=".4g", missingval="–"), ""]
+            flat = pivot.reset_index()
+            flat = flat.astype(object).where(flat.notna(), None)  # tabulate shows None as missingval
+            out += [f"### {metric} ({arrow})", "", flat.to_markdown(index=False, floatfmt=".4g", missingval="–"), ""]
     return "\n".join(out) + "\n"
 
 
