@@ -1,0 +1,47 @@
+"""D-Prism training-step speed with each CPU render backend (warm-up and main-stage steps).
+
+    python benchmarks/train_step.py [--data data/door]      # builds a 200-frame door at 200 px if absent
+"""
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+from dynprim_bench.sequence import load_sequence
+from generators.pipeline import BuildConfig, build_sequence
+from method.config import apply_overrides, preset
+from method.data import TrainingData
+from method.train import Trainer
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("--data", type=Path)
+    args = p.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        root = args.data if args.data and args.data.is_dir() else build_sequence(
+            Path(tmp) / "door", BuildConfig(frames=200, resolution=200, test_views=2), object_name="door", progress=False)
+        seq = load_sequence(root)
+        for backend in ("cpp", "torch"):
+            cfg = apply_overrides(preset("cpu", "door"), {"train": {"backend": backend}})
+            tr = Trainer(cfg, TrainingData.from_sequence(seq, cfg.train.resolution), Path(tmp) / backend, progress=False)
+            if tr.backend != backend:
+                print(f"{backend}: unavailable")
+                continue
+            rates = []
+            for start in (0, cfg.train.warmup_iters):
+                tr.iteration, tr._stage = start, None
+                tr.step()
+                n = 10 if backend == "cpp" else 4
+                t0 = time.perf_counter()
+                for _ in range(n):
+                    tr.step()
+                rates.append((time.perf_counter() - t0) / n)
+            total = rates[0] * cfg.train.warmup_iters + rates[1] * (tr.total - cfg.train.warmup_iters)
+            print(f"{backend:6s} warm-up {rates[0]:.3f} s/it  main {rates[1]:.3f} s/it  -> the {tr.total}-iteration cpu preset ~ {total:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
