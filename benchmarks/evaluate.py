@@ -37,7 +37,7 @@ def main() -> None:
         res = evaluate(seq, method, ["tracking", "mesh"], TrackingConfig(), MeshConfig(emd_solver=args.emd_solver, emd_stride=args.emd_stride),
                        RenderConfig(lpips=[]), progress=False)
         total = time.perf_counter() - start
-    print(f"cores: {os.cpu_count()}  sequence: {args.object}, {len(seq.times)} frames, "
+    print(f"cores: {os.cpu_count()}  sequence: {seq.name}, {len(seq.times)} frames, "
           f"{seq.gt_vertices.shape[1]} GT vertices, {len(seq.gt_faces)} faces  method: {args.method}")
     print(f"load      {load:6.1f} s")
     for stage, sec in res.seconds.items():
