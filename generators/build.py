@@ -80,7 +80,7 @@ def main(argv=None) -> int:
             continue
         start = time.perf_counter()
         try:
-            build_sequence(target, cfg, object_name=name if partnet is None else name,
+            build_sequence(target, cfg, object_name=name,
                            partnet_dir=partnet, progress=not args.quiet)
         except AssetError as exc:
             return fail(str(exc))

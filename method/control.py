@@ -25,8 +25,9 @@ class NoControl:
         return False
 
 
-def sample_inside(e, s, n: int, gen: torch.Generator) -> torch.Tensor:
-    """n points inside each primitive, local coordinates [K, n, 3] (surface points scaled by u^(1/3))."""
+def sample_inside(e, s, n: int, gen: torch.Generator | None) -> torch.Tensor:
+    """n points inside each primitive, local coordinates [K, n, 3] (surface points scaled by u^(1/3):
+    superquadrics are star-shaped about their centre). gen None: torch's global generator."""
     dirs = torch.nn.functional.normalize(torch.randn(n, 3, generator=gen), dim=-1)
     eta, omega = sphere_angles(dirs)
     return superquadric_points(eta, omega, e, s) * torch.rand(e.shape[0], n, 1, generator=gen) ** (1 / 3)

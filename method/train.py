@@ -16,10 +16,9 @@ from dynprim_bench.seeding import stage_rng
 
 from . import losses
 from .config import DPrismConfig
-from .control import NoControl
+from .control import NoControl, sample_inside
 from .data import TrainingData
 from .model import DPrism
-from .primitives import sphere_angles, superquadric_points
 from .render import resolve_backend
 from .rotation import rotation_6d_to_matrix
 
@@ -146,13 +145,9 @@ class Trainer:
         return float(lc.silhouette_sigma_start * (lc.silhouette_sigma / lc.silhouette_sigma_start) ** frac)
 
     def _inside_points(self, posed) -> torch.Tensor:
-        """cfg.loss.over_points random points inside each posed primitive (star-shaped: scale
-        surface points by u^(1/3)), world coordinates [K * n, 3]."""
-        m, n = self.model, self.cfg.loss.over_points
-        K = m.prims.K
-        dirs = torch.nn.functional.normalize(torch.randn(n, 3), dim=-1)
-        eta, omega = sphere_angles(dirs)
-        local = superquadric_points(eta, omega, m.prims.e, m.prims.scale) * torch.rand(K, n, 1) ** (1 / 3)
+        """cfg.loss.over_points random points inside each posed primitive, world [K * n, 3]."""
+        m = self.model
+        local = sample_inside(m.prims.e, m.prims.scale, self.cfg.loss.over_points, None)
         R = rotation_6d_to_matrix(posed.rot6d)
         return (torch.einsum("kij,knj->kni", R, local) + posed.T[:, None]).reshape(-1, 3).detach()
 
