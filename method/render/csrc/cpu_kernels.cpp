@@ -10,6 +10,7 @@
 
 namespace {
 constexpr float ALPHA_MIN = 1.0f / 255.0f, ALPHA_MAX = 0.99f, T_MIN = 1e-4f;
+constexpr float POWER_MIN = -5.55f;  // exp(-5.55) = 0.00389 < 1/255, and opacities are <= 1
 
 inline void tile_pixel(int tile_id, int p, int tiles_x, int tile, int& px, int& py) {
   int ty = tile_id / tiles_x, tx = tile_id % tiles_x;
@@ -50,7 +51,7 @@ std::vector<torch::Tensor> splat_forward(torch::Tensor means2d, torch::Tensor co
         if (g < 0) break;
         const float dx = fx - m[2 * g], dy = fy - m[2 * g + 1];
         const float power = -0.5f * (con[3 * g] * dx * dx + con[3 * g + 2] * dy * dy) - con[3 * g + 1] * dx * dy;
-        if (power > 0.f) continue;
+        if (power > 0.f || power < POWER_MIN) continue;  // POWER_MIN: alpha < 1/255 even at opacity 1, skip the exp
         const float alpha = std::min(ALPHA_MAX, op[g] * std::exp(power));
         if (alpha < ALPHA_MIN) continue;
         const float test_T = T * (1.f - alpha);
@@ -108,7 +109,7 @@ std::vector<torch::Tensor> splat_backward(torch::Tensor means2d, torch::Tensor c
         const float dx = fx - m[2 * g], dy = fy - m[2 * g + 1];
         const float ca = con[3 * g], cb = con[3 * g + 1], cc = con[3 * g + 2];
         const float power = -0.5f * (ca * dx * dx + cc * dy * dy) - cb * dx * dy;
-        if (power > 0.f) continue;
+        if (power > 0.f || power < POWER_MIN) continue;
         const float G = std::exp(power), raw = op[g] * G;
         const float alpha = std::min(ALPHA_MAX, raw);
         if (alpha < ALPHA_MIN) continue;
@@ -191,6 +192,15 @@ inline void nearest_per_group(const float* tr, const int64_t* grp, const int64_t
   for (int j = 0; j < M && list[j] >= 0; ++j) {
     const int64_t f = list[j];
     const int64_t g = grp[f];
+    if (arg[g] >= 0) {
+      // exact skip: inside already (a = alpha, no distance gradient), or the face's box is no
+      // nearer than the best face so far
+      if (dmin[g] <= 0.f) continue;
+      const float* t6 = tr + 6 * f;
+      const float bx = std::max({std::min({t6[0], t6[2], t6[4]}) - x, 0.f, x - std::max({t6[0], t6[2], t6[4]})});
+      const float by = std::max({std::min({t6[1], t6[3], t6[5]}) - y, 0.f, y - std::max({t6[1], t6[3], t6[5]})});
+      if (bx * bx + by * by >= dmin[g] * dmin[g]) continue;
+    }
     const float d = tri_distance(tr + 6 * f, x, y, grad, inside);
     if (arg[g] < 0) { seen.push_back((int)g); dmin[g] = d; arg[g] = f; }
     else if (d < dmin[g]) { dmin[g] = d; arg[g] = f; }
