@@ -14,8 +14,6 @@ from dynprim_bench.io import atomic_write, write_json  # noqa: F401  (re-exporte
 DEPTH_SCALE = 1000.0  # depth PNG value = depth * DEPTH_SCALE (uint16), 0 = no surface
 
 
-
-
 def write_rgba(image: np.ndarray, path) -> Path:
     """RGBA uint8 [H, W, 4] PNG."""
     if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 4:

@@ -83,7 +83,7 @@ class BoundGaussians(nn.Module):
         self.register_buffer("neighbours", torch.tensor(neigh))
         n_sh = (sh_degree + 1) ** 2
         sh = torch.zeros(len(prim), n_sh, 3)
-        sh[:, 0] = torch.tensor(rng.uniform(-0.5, 0.5, size=(len(prim), 3)) , dtype=torch.float32)
+        sh[:, 0] = torch.tensor(rng.uniform(-0.5, 0.5, size=(len(prim), 3)), dtype=torch.float32)
         self.sh = nn.Parameter(sh)
         # refinement-only offsets (zero = the analytic frame and scale)
         self.log_scale_offset = nn.Parameter(torch.zeros(len(prim), 3))

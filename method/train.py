@@ -3,12 +3,10 @@ frozen, Gaussians unfrozen, learning rates x refine_lr_scale). Checkpoints let a
 resume where it stopped; the adaptive-control hook runs every `control_every` main iterations."""
 from __future__ import annotations
 
-import json
 import os
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 from tqdm import tqdm
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from method.config import ControlConfig, apply_overrides, preset
+from method.config import apply_overrides, preset
 from method.control import AdaptiveControl, merge_groups, overlap_matrix, volume_jump_prune
 from method.data import TrainingData
 from method.train import Trainer

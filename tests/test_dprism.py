@@ -154,35 +154,33 @@ def _splat(impl):
     return fn
 
 
-@pytest.mark.parametrize("scene", SCENES)
-def test_tile_splatting_matches_brute_force(scene):
+def _compare_splats(impl, reference, scene, grad_atol, grad_rtol):
+    """Render a fixed-seed scene with both; assert equal images/alphas and equal gradients of a
+    random weighting wrt means, covariances, opacities and colours. Returns impl's outputs."""
     means, covs, opac, cols, cam = _scene(**scene)
     w = [torch.rand(cam.height, cam.width, 3, generator=torch.Generator().manual_seed(9)),
          torch.rand(cam.height, cam.width, generator=torch.Generator().manual_seed(8))]
     args = [means, covs, opac, cols]
-    out_t, g_t = _grads(lambda *a: _splat(rasterize_tiles)(*a, cam), args, w)
-    out_b, g_b = _grads(lambda *a: _splat(rasterize_brute_force)(*a, cam), args, w)
-    for a, b in zip(out_t, out_b):
+    out, grads = _grads(lambda *a: _splat(impl)(*a, cam), args, w)
+    out_ref, grads_ref = _grads(lambda *a: _splat(reference)(*a, cam), args, w)
+    for a, b in zip(out, out_ref):
         torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
-    for a, b in zip(g_t, g_b):
-        torch.testing.assert_close(a, b, atol=2e-4, rtol=1e-4)
+    for a, b in zip(grads, grads_ref):
+        torch.testing.assert_close(a, b, atol=grad_atol, rtol=grad_rtol)
+    return out
+
+
+@pytest.mark.parametrize("scene", SCENES)
+def test_tile_splatting_matches_brute_force(scene):
+    out = _compare_splats(rasterize_tiles, rasterize_brute_force, scene, 2e-4, 1e-4)
     if scene.get("opaque"):
-        assert out_t[1].max() > 0.999  # stacks of opaque Gaussians saturate (early termination)
+        assert out[1].max() > 0.999  # stacks of opaque Gaussians saturate (early termination)
 
 
 @pytest.mark.skipif(not cpu_ext.available(), reason="compiled CPU kernels could not be built")
 @pytest.mark.parametrize("scene", SCENES)
 def test_compiled_splatting_matches_torch(scene):
-    means, covs, opac, cols, cam = _scene(**scene)
-    w = [torch.rand(cam.height, cam.width, 3, generator=torch.Generator().manual_seed(7)),
-         torch.rand(cam.height, cam.width, generator=torch.Generator().manual_seed(6))]
-    args = [means, covs, opac, cols]
-    out_t, g_t = _grads(lambda *a: _splat(rasterize_tiles)(*a, cam), args, w)
-    out_c, g_c = _grads(lambda *a: _splat(cpu_ext.rasterize_tiles_cpp)(*a, cam), args, w)
-    for a, b in zip(out_c, out_t):
-        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
-    for a, b in zip(g_c, g_t):  # means, covariances, opacities, colours
-        torch.testing.assert_close(a, b, atol=5e-4, rtol=1e-3)
+    _compare_splats(cpu_ext.rasterize_tiles_cpp, rasterize_tiles, scene, 5e-4, 1e-3)
 
 
 def _sil_scene(seed):

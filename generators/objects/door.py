@@ -1,5 +1,4 @@
 """A door leaf swinging on a vertical hinge inside a fixed frame."""
-import numpy as np
 
 from ..asset import Asset, Joint, Link, MotionScript, box, concat, cylinder
 

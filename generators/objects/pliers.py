@@ -2,7 +2,7 @@
 import numpy as np
 import trimesh
 
-from ..asset import Asset, Joint, Link, MotionScript, box, coloured, concat, cylinder
+from ..asset import Asset, Joint, Link, MotionScript, coloured, concat, cylinder
 
 STEEL, GRIP_A, GRIP_B = (170, 175, 185), (200, 30, 40), (30, 80, 200)
 T = 0.04  # thickness of one half

@@ -1,5 +1,4 @@
 """Sunglasses standing upright: a fixed front frame and two temples folding on their hinges."""
-import numpy as np
 import trimesh
 
 from ..asset import Asset, Joint, Link, MotionScript, box, coloured, concat, cylinder

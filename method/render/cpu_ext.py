@@ -7,7 +7,6 @@ is False, one line says why, and the renderers use the pure-PyTorch path.
 from __future__ import annotations
 
 import logging
-import math
 import os
 from pathlib import Path
 
