@@ -26,7 +26,7 @@ def main() -> None:
         seq = load_sequence(root)
         for backend in ("cpp", "torch"):
             cfg = apply_overrides(preset("cpu", "door"), {"train": {"backend": backend}})
-            tr = Trainer(cfg, TrainingData.from_sequence(seq, cfg.train.resolution), Path(tmp) / backend, progress=False)
+            tr = Trainer(cfg, TrainingData.from_sequence(seq, cfg.train.resolution, crop=cfg.train.crop), Path(tmp) / backend, progress=False)
             if tr.backend != backend:
                 print(f"{backend}: unavailable")
                 continue

@@ -60,9 +60,10 @@ class DPrismMethod(Method):
         workdir = Path(workdir or "runs/dprism")
         self.seq = sequence
         self.cfg = self.config_for(sequence.meta.get("object", sequence.name))
-        data = TrainingData.from_sequence(sequence, self.cfg.train.resolution)
+        data = TrainingData.from_sequence(sequence, self.cfg.train.resolution, crop=self.cfg.train.crop)
         controller = AdaptiveControl(self.cfg.control) if self.cfg.control.enabled else NoControl()
         self.trainer = Trainer(self.cfg, data, workdir, controller=controller, progress=bool(self.options.get("progress", True)))
+        self.pixel_scale = data.pixel_scale
         self.train_info = self.trainer.run()
         self.model = self.trainer.model.eval()
         self.workdir = workdir
@@ -117,7 +118,7 @@ class DPrismMethod(Method):
 
     @torch.no_grad()
     def render_at(self, c2w, K, width, height, time, native=False) -> np.ndarray:
-        scale = self.cfg.train.resolution / width
+        scale = self.pixel_scale * self.seq.splits["train"].width / width
         cam = Camera.from_gl(c2w, K, width, height, scale)
         bg = torch.full((3,), float(self.cfg.train.background))
         out = self.model.render(cam, time, bg, refine=True, backend=self.trainer.backend, with_mask=False)
@@ -132,5 +133,5 @@ class DPrismMethod(Method):
 
     def info(self) -> dict:
         return {"preset": self.cfg.preset, "config": self.cfg.to_dict(), "train": self.train_info,
-                "n_primitives": int(self.alive.sum()), "render_resolution": self.cfg.train.resolution,
+                "n_primitives": int(self.alive.sum()), "render_scale": round(self.pixel_scale, 4),
                 "backend": self.trainer.backend, "run_dir": str(self.workdir)}

@@ -50,6 +50,7 @@ class LossConfig:
 @dataclass
 class TrainConfig:
     resolution: int = 800  # training image side (images are resized)
+    crop: float = 0.0  # > 0: train on square crops of this many times the largest mask extent (method/data.py)
     warmup_iters: int = 5_000  # deformation network frozen
     main_iters: int = 60_000
     refine_iters: int = 60_000
@@ -59,6 +60,11 @@ class TrainConfig:
     lr_sh: float = 2.5e-3
     lr_gaussian: float = 1e-3  # refinement-only Gaussian parameters (before the x0.01 below)
     refine_lr_scale: float = 0.01
+    # Ours (off in the paper preset): train on a time window [0, w] that starts at `curriculum_start`
+    # (warm-up) and widens to the whole sequence over this fraction of the main stage, so that each
+    # new frame is close to one the deformation already explains (large swings stay learnable).
+    curriculum: float = 0.0
+    curriculum_start: float = 0.05
     control_every: int = 2_000  # adaptive control period (the hook; see method/control.py)
     ckpt_every: int = 1_000
     log_every: int = 50
@@ -109,7 +115,7 @@ def preset(name: str, object_name: str | None = None) -> DPrismConfig:
         # A short schedule needs faster rates; opacities move 10x slower than shapes so that
         # primitives settle before the mask and parsimony losses fade them, and L_vol acts only
         # during the warm-up ("early in optimisation").
-        train = TrainConfig(resolution=64, warmup_iters=400, main_iters=1_300, refine_iters=100,
+        train = TrainConfig(resolution=64, crop=1.2, warmup_iters=400, main_iters=1_300, refine_iters=100,
                             lr_primitive=5e-3, lr_opacity_scale=0.1, lr_deform=1e-3, lr_sh=1e-2, lr_gaussian=1e-2,
                             refine_lr_scale=0.1, control_every=250, ckpt_every=250, log_every=25, backend="auto")
         loss = LossConfig(over_points=32, vol_until=0.0)

@@ -2,7 +2,7 @@
 the `deform=false` ablation, a learnable pose per primitive per training frame)."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -27,7 +27,7 @@ class Posed:
 class DPrism(nn.Module):
     def __init__(self, cfg: ModelConfig, motion_range: np.ndarray, n_frames: int, rng: np.random.Generator):
         super().__init__()
-        self.cfg = cfg
+        self.cfg = replace(cfg)  # a copy: adaptive control updates K here, not in the run configuration
         self.prims = Primitives.random_init(cfg.K, motion_range, cfg.s_scene, rng, cfg.ico_level)
         self.gaussians = BoundGaussians(self.prims.faces, cfg.n_gs, cfg.K, cfg.sh_degree, rng, self.prims.ico_vertices)
         self.deform = DeformNetwork(cfg.net_depth, cfg.net_width, cfg.k_pos, cfg.k_time)

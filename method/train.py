@@ -7,6 +7,7 @@ import os
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 from tqdm import tqdm
 
@@ -48,6 +49,8 @@ class Trainer:
         self.seconds = 0.0
         self._stage = None
         self.optimizer = None
+        self._frame_order = np.argsort(data.times, kind="stable")
+        self._sorted_times = np.asarray(data.times)[self._frame_order]
 
     # ----- stages and optimiser -------------------------------------------------------------
     def stage(self, it: int | None = None) -> str:
@@ -133,6 +136,20 @@ class Trainer:
                 L["back"] = cfg.loss.back * losses.loss_back(posed.dT.detach(), back)
         return L
 
+    def time_window(self) -> float:
+        """Latest time the current iteration may sample (1 without a curriculum)."""
+        t = self.cfg.train
+        if t.curriculum <= 0:
+            return 1.0
+        frac = (self.iteration - t.warmup_iters) / max(t.curriculum * t.main_iters, 1)
+        return float(t.curriculum_start + (1 - t.curriculum_start) * min(max(frac, 0.0), 1.0))
+
+    def sample_frame(self) -> int:
+        if self.cfg.train.curriculum <= 0:
+            return int(self.rng.integers(len(self.data.times)))
+        allowed = self._frame_order[: max(1, int(np.searchsorted(self._sorted_times, self.time_window(), "right")))]
+        return int(allowed[self.rng.integers(len(allowed))])
+
     def silhouette_sigma(self) -> float:
         """The soft-silhouette width now: `silhouette_sigma`, or a geometric anneal from
         `silhouette_sigma_start` during warm-up and the first half of the main stage."""
@@ -152,7 +169,7 @@ class Trainer:
     def step(self) -> dict[str, float]:
         if self._stage != self.stage():
             self.build_optimizer()
-        i = int(self.rng.integers(len(self.data.times)))
+        i = self.sample_frame()
         L = self.losses(i)
         total = sum(L.values())
         self.optimizer.zero_grad(set_to_none=True)

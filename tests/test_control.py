@@ -17,7 +17,7 @@ def _trainer(seq_root, run_dir, K=6, iters=(2, 6, 0), control_every=0, **control
         "train": {"resolution": 32, "warmup_iters": iters[0], "main_iters": iters[1], "refine_iters": iters[2],
                   "ckpt_every": 1000, "control_every": control_every},
         "control": control})
-    data = TrainingData.from_sequence(load_sequence(seq_root), cfg.train.resolution)
+    data = TrainingData.from_sequence(load_sequence(seq_root), cfg.train.resolution, crop=cfg.train.crop)
     tr = Trainer(cfg, data, run_dir, controller=AdaptiveControl(cfg.control), progress=False)
     tr.iteration = cfg.train.warmup_iters  # main stage
     tr.build_optimizer()
@@ -128,3 +128,9 @@ def test_control_run_with_too_many_primitives_ends_with_fewer(tiny_door, tmp_pat
     log = [json.loads(line) for line in (tmp_path / "control_log.jsonl").read_text().splitlines()]
     assert log and all(e["op"] in ("merge", "prune") for e in log)
     assert log[-1]["K_after"] == info["K_final"]
+
+    # The finished run loads again with the same configuration (control changed K, not the config).
+    again = _trainer(tiny_door, tmp_path, K=12, iters=(2, 8, 0), control_every=4, merge_tau=0.3, clone=False)
+    again_info = again.run()
+    assert again_info["resumed"] and again_info["K_final"] == info["K_final"]
+    assert torch.equal(again.model.prims.T, tr.model.prims.T)

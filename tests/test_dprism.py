@@ -232,7 +232,7 @@ def _tiny_trainer(seq_root, run_dir, iters=(5, 15, 0)):
     cfg = apply_overrides(preset("cpu", "door"), {"model": {"n_gs": 30, "K": 6}, "train": {
         "resolution": 32, "warmup_iters": iters[0], "main_iters": iters[1], "refine_iters": iters[2],
         "ckpt_every": 5, "control_every": 0}})
-    data = TrainingData.from_sequence(load_sequence(seq_root), cfg.train.resolution)
+    data = TrainingData.from_sequence(load_sequence(seq_root), cfg.train.resolution, crop=cfg.train.crop)
     return Trainer(cfg, data, run_dir, progress=False)
 
 

@@ -27,14 +27,16 @@ def chamfer_distance(a: np.ndarray, b: np.ndarray) -> float:
     return float(0.5 * (np.mean(d_ab ** 2) + np.mean(d_ba ** 2)))
 
 
-def earth_movers_distance(a: np.ndarray, b: np.ndarray, solver: str = "lsa") -> float:
+def earth_movers_distance(a: np.ndarray, b: np.ndarray, solver: str = "pot") -> float:
     """Exact EMD between two equal-size point sets with uniform weights: the mean Euclidean
     (unsquared) distance of the optimal one-to-one matching, scene units, lower is better.
 
     a, b [M, 3]. With uniform weights and equal sizes the optimal transport plan is a permutation,
     so the assignment problem is exact: solver "lsa" (scipy's linear_sum_assignment) and "pot"
-    (POT's network simplex `ot.emd`) give the same value; "lsa" is ~3x faster. A permutation of
-    `a` as `b` gives exactly 0.
+    (POT's network simplex `ot.emd`, the harness default) give the same value. Speed depends on the
+    sets: at M = 2048 POT takes ~0.05 s when the sets nearly coincide and ~0.6 s when they are far
+    apart; "lsa" is faster on the first and ~2-3x slower on the second. A permutation of `a` as `b`
+    gives exactly 0.
     """
     if a.shape != b.shape:
         raise ValueError(f"EMD needs equal-size sets, got {a.shape} and {b.shape}")
