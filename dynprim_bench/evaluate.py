@@ -96,6 +96,13 @@ def resolve_objects(data_dir: Path, obj: str) -> list[str]:
     return [obj]
 
 
+def peak_rss_gib() -> float:
+    """Peak resident memory of this process so far (fitting included; joblib workers not)."""
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20  # Linux: KiB
+
+
 def run_one(cfg, method_name: str, obj: str) -> dict:
     seq = load_sequence(Path(cfg.data_dir) / obj)
     options = {k: v for k, v in OmegaConf.to_container(cfg.method, resolve=True).items() if k != "name"}
@@ -122,6 +129,7 @@ def run_one(cfg, method_name: str, obj: str) -> dict:
                      "generator_version": seq.meta.get("generator_version")},
         "method_info": method.info(), "versions": versions(),
         "seconds": {"fit": round(fit_seconds, 3), **result.seconds},
+        "peak_rss_gib": round(peak_rss_gib(), 3),
     }
     write_json(record, out / "metrics.json", nan_as_null=True)
     if result.per_frame:

@@ -67,4 +67,4 @@ def crop_boxes(masks: list[np.ndarray], crop: float) -> list[tuple[int, int, int
         extents.append(max(xs.max() + 1 - xs.min(), ys.max() + 1 - ys.min()))
         centres.append(((xs.min() + xs.max() + 1) / 2, (ys.min() + ys.max() + 1) / 2))
     side = int(np.ceil(crop * max(extents, default=max(masks[0].shape))))
-    return [(int(round(cx - side / 2)), int(round(cy - side / 2)), side) for cx, cy in centres]
+    return [(int(np.floor(cx - side / 2)), int(np.floor(cy - side / 2)), side) for cx, cy in centres]

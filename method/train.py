@@ -113,6 +113,9 @@ class Trainer:
         out = m.render(d.cameras[i], t, self.bg, refine=stage == "refine", backend=self.backend,
                        sigma=self.silhouette_sigma())
         posed = out["posed"]
+        if stage == "main" and out["centres"].requires_grad and hasattr(self.controller, "observe"):
+            out["centres"].retain_grad()  # per-Gaussian gradient magnitudes for cloning
+            self._last_centres = out["centres"]
         main_progress = (self.iteration - cfg.train.warmup_iters) / max(cfg.train.main_iters, 1)
         L = {"gs": losses.loss_gs(out["rgb"], d.images[i], cfg.loss.ssim),
              "mask": cfg.loss.mask * losses.loss_mask(out["mask"], d.masks[i]),

@@ -76,6 +76,18 @@ def test_clone_adds_a_primitive_with_its_own_gaussians(tiny_door, tmp_path):
     _step_once(tr)  # and training goes on
 
 
+def test_training_feeds_gaussian_gradients_to_the_clone_rule(tiny_door, tmp_path):
+    tr = _trainer(tiny_door, tmp_path, tau_g=0.0)
+    for _ in range(3):
+        tr.step()
+    ctrl = tr.controller
+    assert ctrl.grad_count == 3 and ctrl.grad_accum.shape == (len(tr.model.gaussians),)
+    assert ctrl.grad_accum.max() > 0
+    assert ctrl.clone_candidates(tr.model) == list(range(tr.model.prims.K))  # tau_g = 0: every primitive
+    ctrl.cfg.tau_g = float("inf")
+    assert ctrl.clone_candidates(tr.model) == []
+
+
 def test_merge_takes_volume_weighted_T_and_the_largest_attributes(tiny_door, tmp_path):
     tr = _trainer(tiny_door, tmp_path, K=3, overlap_points=4000)
     _step_once(tr)

@@ -8,7 +8,7 @@ import trimesh
 from generators.camera_path import intrinsics, look_at
 from method import losses
 from method.config import apply_overrides, preset
-from method.data import TrainingData
+from method.data import TrainingData, crop_boxes
 from method.deformation import DeformNetwork
 from method.gaussians import gaussian_frames
 from method.primitives import icosphere, inside_outside, sphere_angles, superquadric_points, superquadric_volume
@@ -264,3 +264,28 @@ def test_interrupted_training_resumes_to_the_same_state(tiny_door, tmp_path):
     assert info["resumed"] and info["iterations"] == 14
     for (n, a), (_, b) in zip(full.model.state_dict().items(), resumed.model.state_dict().items()):
         torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4, msg=n)
+
+
+def test_crop_boxes_are_one_square_side_around_each_mask():
+    a = np.zeros((40, 60), bool)
+    a[10:20, 5:13] = True  # 8 wide, 10 high
+    b = np.zeros((40, 60), bool)
+    b[0:4, 50:60] = True  # 10 wide, 4 high, at the border
+    boxes = crop_boxes([a, b, np.zeros((40, 60), bool)], 1.5)
+    assert boxes == [(9 - 8, 15 - 8, 15), (55 - 8, 2 - 8, 15), (30 - 8, 20 - 8, 15)]  # side ceil(1.5 x 10)
+
+
+def test_cropped_training_views_keep_the_object_where_the_camera_projects_it(tiny_door):
+    from dynprim_bench.sequence import load_sequence
+
+    seq = load_sequence(tiny_door)
+    full = TrainingData.from_sequence(seq, 64)
+    crop = TrainingData.from_sequence(seq, 32, crop=1.2)
+    assert crop.images.shape[1:3] == (32, 32) and crop.masks.mean() > 2 * full.masks.mean()
+    assert crop.pixel_scale == pytest.approx(32 / crop_boxes([m > 0 for m in full.masks.numpy()], 1.2)[0][2])
+    for i in range(len(seq.times)):
+        cam = crop.cameras[i]
+        px = cam.project(cam.to_camera(torch.tensor(seq.gt_vertices[i], dtype=torch.float32))).numpy()
+        assert (px >= 0).all() and (px < 32).all()  # the whole object is inside the crop
+        ix = np.clip(px.astype(int), 0, 31)
+        assert crop.masks[i][ix[:, 1], ix[:, 0]].float().mean() > 0.9  # and lands on its own mask
