@@ -119,7 +119,11 @@ def preset(name: str, object_name: str | None = None) -> DPrismConfig:
                             lr_primitive=5e-3, lr_opacity_scale=0.1, lr_deform=1e-3, lr_sh=1e-2, lr_gaussian=1e-2,
                             refine_lr_scale=0.1, control_every=250, ckpt_every=250, log_every=25, backend="auto")
         loss = LossConfig(over_points=32, vol_until=0.0)
-        return DPrismConfig("cpu", model, loss, train, ControlConfig(overlap_times=8, overlap_points=128))
+        # The paper's tau_g = 4e-5 is on 3DGS screen-space gradients at 800 px; the clone rule here
+        # sees world-space centre gradients of a 64 px loss, whose median is ~2e-3 on the door:
+        # 0.02 lets about one primitive in twenty qualify at a control step (0.005: 18 of 20).
+        control = ControlConfig(tau_g=0.02, overlap_times=8, overlap_points=128)
+        return DPrismConfig("cpu", model, loss, train, control)
     raise ValueError(f"unknown preset {name!r} (paper or cpu)")
 
 

@@ -110,7 +110,7 @@ class AdaptiveControl:
 
     def step(self, trainer, iteration: int) -> bool:
         model, cfg = trainer.model, self.cfg
-        changed = False
+        changed, fresh = False, range(0)
         with torch.no_grad():
             if cfg.clone:
                 cands = self.clone_candidates(model)[: max(cfg.max_primitives - model.prims.K, 0)]
@@ -118,10 +118,11 @@ class AdaptiveControl:
                     extent = float(np.ptp(trainer.data.motion_range, axis=0).max())
                     shrink = [bool(model.prims.scale[k].max() > cfg.clone_max_scale * extent) for k in cands]
                     self.clone(trainer, cands, shrink)
+                    fresh = range(model.prims.K - len(cands), model.prims.K)
                     self._record(trainer, iteration, "clone", cands, shrunk=[k for k, s in zip(cands, shrink) if s])
                     changed = True
             if cfg.merge and model.prims.K > 1:
-                merged = self.merge(trainer)
+                merged = self.merge(trainer, fresh)
                 if merged:
                     self._record(trainer, iteration, "merge", merged)
                     changed = True
@@ -146,13 +147,16 @@ class AdaptiveControl:
                     model.prims.log_scale.data[row, axis] -= np.log(2.0)  # halves the world scale too
 
     @torch.no_grad()
-    def merge(self, trainer) -> list[list[int]]:
+    def merge(self, trainer, fresh: range = range(0)) -> list[list[int]]:
+        """`fresh`: primitives cloned at this step; they take no part until the next control step
+        (a clone sits on its source, so it would otherwise merge straight back)."""
         model, cfg = trainer.model, self.cfg
         gen = torch.Generator().manual_seed(trainer.iteration)
         times = np.linspace(0, 1, max(2, cfg.overlap_times))
         e, s = model.prims.e, model.prims.scale
         O = np.mean([overlap_matrix(p.T, rotation_6d_to_matrix(p.rot6d), e, s, cfg.overlap_points, gen)
                      for p in (model.pose(float(t)) for t in times)], axis=0)
+        O[list(fresh)], O[:, list(fresh)] = 0.0, 0.0
         groups = merge_groups(O, cfg.merge_tau)
         if not groups:
             return []

@@ -88,6 +88,17 @@ def test_training_feeds_gaussian_gradients_to_the_clone_rule(tiny_door, tmp_path
     assert ctrl.clone_candidates(tr.model) == []
 
 
+def test_a_fresh_clone_is_not_merged_back_into_its_source_at_the_same_step(tiny_door, tmp_path):
+    tr = _trainer(tiny_door, tmp_path, K=6, tau_g=0.0, merge_tau=0.0, prune=False)
+    _step_once(tr)
+    tr.controller.step(tr, tr.iteration)
+    log = [json.loads(line) for line in (tmp_path / "control_log.jsonl").read_text().splitlines()]
+    assert log[0]["op"] == "clone" and log[0]["primitives"] == list(range(6)) and log[0]["K_after"] == 12
+    merges = [g for e in log if e["op"] == "merge" for g in e["primitives"]]
+    assert all(k < 6 for g in merges for k in g)  # at tau_o = 0 only the six sources group together
+    assert tr.model.prims.K == 12 - sum(len(g) - 1 for g in merges)
+
+
 def test_merge_takes_volume_weighted_T_and_the_largest_attributes(tiny_door, tmp_path):
     tr = _trainer(tiny_door, tmp_path, K=3, overlap_points=4000)
     _step_once(tr)
