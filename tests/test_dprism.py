@@ -227,11 +227,11 @@ def test_gsplat_matches_torch():  # pragma: no cover - runs only where CUDA exis
     torch.testing.assert_close(out.cpu(), ref, atol=2e-2, rtol=0)
 
 
-def _tiny_trainer(seq_root, run_dir, iters=(5, 15, 0)):
+def _tiny_trainer(seq_root, run_dir, iters=(5, 15, 0), **train):
     from dynprim_bench.sequence import load_sequence
     cfg = apply_overrides(preset("cpu", "door"), {"model": {"n_gs": 30, "K": 6}, "train": {
         "resolution": 32, "warmup_iters": iters[0], "main_iters": iters[1], "refine_iters": iters[2],
-        "ckpt_every": 5, "control_every": 0}})
+        "ckpt_every": 5, "control_every": 0, **train}})
     data = TrainingData.from_sequence(load_sequence(seq_root), cfg.train.resolution, crop=cfg.train.crop)
     return Trainer(cfg, data, run_dir, progress=False)
 
@@ -251,6 +251,16 @@ def test_twenty_iterations_reduce_the_loss(tiny_door, tmp_path):
     tr._stage = None
     assert _eval_loss(tr) < before
     assert (tmp_path / "run" / "checkpoint.pt").is_file()
+
+
+def test_time_curriculum_widens_the_sampled_window(tiny_door, tmp_path):
+    tr = _tiny_trainer(tiny_door, tmp_path, (10, 100, 0), curriculum=0.5, curriculum_start=0.2)
+    times = tr.data.times  # 8 frames: 0, 1/7, ..., 1
+    for it, window in [(0, 0.2), (10, 0.2), (35, 0.6), (60, 1.0), (109, 1.0)]:
+        tr.iteration = it
+        assert tr.time_window() == pytest.approx(window)
+        sampled = {tr.sample_frame() for _ in range(200)}
+        assert sampled == {i for i in range(len(times)) if times[i] <= window + 1e-12}
 
 
 def test_interrupted_training_resumes_to_the_same_state(tiny_door, tmp_path):
