@@ -40,6 +40,8 @@ class LossConfig:
     smooth: float = 1.0
     trans: float = 0.5
     back: float = 0.01
+    range: float = 0.0  # ours: L_range (losses.loss_range), on in the cpu preset where training uses crops
+    range_pad: float = 0.1
     trans_until: float = 0.3  # L_trans is applied during this fraction of the main stage ("early")
     vol_until: float = 1.0  # L_vol is applied during warm-up and this fraction of the main stage
     over_points: int = 64  # points sampled inside each primitive for L_over
@@ -118,7 +120,7 @@ def preset(name: str, object_name: str | None = None) -> DPrismConfig:
         train = TrainConfig(resolution=64, crop=1.2, warmup_iters=400, main_iters=1_300, refine_iters=100,
                             lr_primitive=5e-3, lr_opacity_scale=0.1, lr_deform=1e-3, lr_sh=1e-2, lr_gaussian=1e-2,
                             refine_lr_scale=0.1, control_every=250, ckpt_every=250, log_every=25, backend="auto")
-        loss = LossConfig(over_points=32, vol_until=0.0)
+        loss = LossConfig(over_points=32, vol_until=0.0, range=1.0)
         # The paper's tau_g = 4e-5 is on 3DGS screen-space gradients at 800 px; the clone rule here
         # sees world-space centre gradients of a 64 px loss, whose median is ~2e-3 on the door:
         # 0.02 lets about one primitive in twenty qualify at a control step (0.005: 18 of 20).

@@ -71,6 +71,17 @@ def loss_trans(dT: torch.Tensor) -> torch.Tensor:
     return dT.abs().mean()
 
 
+def loss_range(T: torch.Tensor, box: torch.Tensor, pad: float) -> torch.Tensor:
+    """Ours (not in the paper): mean over primitives of the L2 distance of each posed centre T [K, 3]
+    outside the motion range box [2, 3] grown by `pad` x its extent on every side; 0 inside. Keeps
+    primitives where the object can be: outside a training crop a primitive gets no mask gradient
+    and would otherwise drift away for good."""
+    lo, hi = box[0], box[1]
+    margin = pad * (hi - lo)
+    outside = torch.relu(lo - margin - T) + torch.relu(T - hi - margin)
+    return outside.norm(dim=-1).mean()
+
+
 def loss_back(dT_forward: torch.Tensor, dT_backward: torch.Tensor) -> torch.Tensor:
     """L_back = mean |dT_forw - dT_backw|: the inverse network must undo the forward offset."""
     return (dT_forward - dT_backward).abs().mean()

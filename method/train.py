@@ -49,6 +49,7 @@ class Trainer:
         self.seconds = 0.0
         self._stage = None
         self.optimizer = None
+        self._box = torch.tensor(np.asarray(data.motion_range), dtype=torch.float32)
         self._frame_order = np.argsort(data.times, kind="stable")
         self._sorted_times = np.asarray(data.times)[self._frame_order]
 
@@ -120,6 +121,8 @@ class Trainer:
         L = {"gs": losses.loss_gs(out["rgb"], d.images[i], cfg.loss.ssim),
              "mask": cfg.loss.mask * losses.loss_mask(out["mask"], d.masks[i]),
              "parsi": cfg.loss.parsi * losses.loss_parsi(m.prims.opacity)}
+        if cfg.loss.range > 0:
+            L["range"] = cfg.loss.range * losses.loss_range(posed.T, self._box, cfg.loss.range_pad)
         if stage == "warmup" or (stage == "main" and main_progress < cfg.loss.vol_until):
             L["vol"] = cfg.loss.vol * losses.loss_vol(m.prims.e, m.prims.log_scale.exp())
         if cfg.loss.over > 0:

@@ -116,6 +116,9 @@ def test_losses_on_hand_made_cases():
     assert float(losses.loss_smooth(accel, ident)) == pytest.approx(1.0, abs=1e-5)
     assert float(losses.loss_trans(torch.tensor([[1.0, -2.0, 3.0]]))) == pytest.approx(2.0)
     assert float(losses.loss_back(torch.ones(2, 3), torch.zeros(2, 3))) == 1.0
+    box = torch.tensor([[0.0, 0.0, 0.0], [1.0, 2.0, 1.0]])  # padded by 0.1 x extent: x in [-0.1, 1.1], y in [-0.2, 2.2]
+    inside, out_x, out_xy = [0.5, 2.1, 1.0], [1.4, 1.0, 0.5], [-0.4, 2.6, 0.5]  # 0, 0.3, |(0.3, 0.4)| = 0.5
+    assert float(losses.loss_range(torch.tensor([inside, out_x, out_xy]), box, 0.1)) == pytest.approx(0.8 / 3)
 
 
 def _scene(n, seed, opaque=False, corner=False, behind=False):
