@@ -30,16 +30,17 @@ class TrainingData:
         sp = seq.splits[split]
         rgbas = [np.round(sp.rgba(i) * 255).astype(np.uint8) for i in range(len(sp))]
         boxes = crop_boxes([a[..., 3] > 0 for a in rgbas], crop) if crop > 0 else None
-        images, masks, cams, scale = [], [], [], resolution / sp.width
+        if boxes is not None:  # one side for every view
+            scale, size = resolution / boxes[0][2], (resolution, resolution)
+        else:
+            scale = resolution / sp.width
+            size = (round(sp.width * scale), round(sp.height * scale))
+        images, masks, cams = [], [], []
         for i, arr in enumerate(rgbas):
             image = Image.fromarray(arr, "RGBA")
             if boxes is not None:
                 x0, y0, side = boxes[i]
                 image = image.crop((x0, y0, x0 + side, y0 + side))  # outside the frame: transparent
-                size, scale = (resolution, resolution), resolution / side
-            else:
-                scale = resolution / sp.width
-                size = (round(sp.width * scale), round(sp.height * scale))
             if image.size != size:
                 image = image.resize(size, Image.Resampling.BOX)
             rgba = np.asarray(image, dtype=np.float32) / 255.0

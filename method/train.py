@@ -49,6 +49,7 @@ class Trainer:
         self.seconds = 0.0
         self._stage = None
         self.optimizer = None
+        self._last_centres = None  # rendered Gaussian centres whose gradient the clone rule reads
         self._box = torch.tensor(np.asarray(data.motion_range), dtype=torch.float32)
         self._frame_order = np.argsort(data.times, kind="stable")
         self._sorted_times = np.asarray(data.times)[self._frame_order]
@@ -180,9 +181,8 @@ class Trainer:
         total = sum(L.values())
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
-        centres = getattr(self, "_last_centres", None)
-        if centres is not None and hasattr(self.controller, "observe"):
-            self.controller.observe(centres.grad)
+        if self._last_centres is not None:
+            self.controller.observe(self._last_centres.grad)
         self._last_centres = None
         self.optimizer.step()
         self.iteration += 1

@@ -216,7 +216,7 @@ torch::Tensor silhouette_forward(torch::Tensor tri, torch::Tensor group, torch::
   const int64_t *L = lists.data_ptr<int64_t>(), *grp = group.data_ptr<int64_t>();
   float* out = mask.data_ptr<float>();
   const float inv_sigma = 1.f / (float)sigma;
-#pragma omp parallel for schedule(static, 1)
+#pragma omp parallel for schedule(static, 1)  // static: a fixed tile-to-thread map keeps the gradient sums deterministic
   for (int t = 0; t < n_tiles; ++t) {
     const int64_t* list = L + (int64_t)t * M;
     std::vector<float> dmin(G);
@@ -247,7 +247,7 @@ std::vector<torch::Tensor> silhouette_backward(torch::Tensor tri, torch::Tensor 
   const float *tr = tri.data_ptr<float>(), *al = alpha.data_ptr<float>(), *mk = mask.data_ptr<float>(), *gm = grad_mask.data_ptr<float>();
   const int64_t *L = lists.data_ptr<int64_t>(), *grp = group.data_ptr<int64_t>();
   const float inv_sigma = 1.f / (float)sigma;
-#pragma omp parallel for schedule(static, 1)
+#pragma omp parallel for schedule(static, 1)  // static: a fixed tile-to-thread map keeps the gradient sums deterministic
   for (int t = 0; t < n_tiles; ++t) {
     const int tid = omp_get_thread_num();
     float *dtri = gt[tid].data(), *dal = ga[tid].data();
