@@ -26,6 +26,7 @@ class ModelConfig:
     net_width: int = 256
     k_pos: int = 10
     k_time: int = 6
+    rotation: str = "add"  # "add": the paper's R + dR; "left" (ours): rot(I + dR) rot(R), see DPrism.posed_rotation
 
 
 @dataclass
@@ -42,6 +43,9 @@ class LossConfig:
     back: float = 0.01
     range: float = 0.0  # ours: L_range (losses.loss_range), on in the cpu preset where training uses crops
     range_pad: float = 0.1
+    rigid: float = 0.0  # ours: L_rigid (losses.loss_rigid) between each primitive and its canonical neighbours
+    rigid_k: int = 4
+    rigid_eps: float = 0.0
     trans_until: float = 0.3  # L_trans is applied during this fraction of the main stage ("early")
     vol_until: float = 1.0  # L_vol is applied during warm-up and this fraction of the main stage
     over_points: int = 64  # points sampled inside each primitive for L_over

@@ -13,7 +13,9 @@ from .deformation import DeformNetwork
 from .gaussians import BoundGaussians
 from .primitives import Primitives
 from .render import Camera, render_gaussians, render_silhouette
-from .rotation import rotation_6d_to_matrix
+from .rotation import matrix_to_rotation_6d, rotation_6d_to_matrix
+
+IDENTITY_6D = torch.tensor([1.0, 0.0, 0.0, 0.0, 1.0, 0.0])
 
 
 @dataclass
@@ -47,9 +49,22 @@ class DPrism(nn.Module):
             return self.frame_dT[i], self.frame_dR[i]
         return self.deform(self.prims.T, torch.tensor(float(t)))
 
-    def pose(self, t: float) -> Posed:
+    def posed_rotation(self, dR: torch.Tensor) -> torch.Tensor:
+        """Observation-space 6D rotations [K, 6] from the offsets dR [K, 6]: the paper's R + dR
+        (`rotation="add"`), or (ours, `rotation="left"`) rot(I + dR) rot(R), a world-frame rotation
+        applied to the canonical one, so that all primitives of one rigid part need the same dR."""
+        if self.cfg.rotation == "add":
+            return self.prims.rot6d + dR
+        R = rotation_6d_to_matrix(IDENTITY_6D + dR) @ rotation_6d_to_matrix(self.prims.rot6d)
+        return matrix_to_rotation_6d(R)
+
+    def pose_params(self, t: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(T [K, 3], rot6d [K, 6], dT [K, 3]) in observation space at t, without the meshes."""
         dT, dR = self.offsets(t)
-        T, rot6d = self.prims.T + dT, self.prims.rot6d + dR
+        return self.prims.T + dT, self.posed_rotation(dR), dT
+
+    def pose(self, t: float) -> Posed:
+        T, rot6d, dT = self.pose_params(t)
         return Posed(T, rot6d, dT, self.prims.world_vertices(T, rot6d))
 
     def inverse_offset(self, T_obs: torch.Tensor, t: float) -> torch.Tensor:

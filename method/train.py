@@ -34,6 +34,14 @@ def load_resizable(module: torch.nn.Module, state: dict) -> None:
     module.load_state_dict(state)
 
 
+def with_new_defaults(saved: dict) -> dict:
+    """A saved configuration with the options added since it was written filled in with their
+    defaults (each new option's default keeps the behaviour it had before the option existed)."""
+    defaults = DPrismConfig().to_dict()
+    return {k: ({**defaults[k], **v} if isinstance(v, dict) and isinstance(defaults.get(k), dict) else v)
+            for k, v in saved.items()}
+
+
 class Trainer:
     def __init__(self, cfg: DPrismConfig, data: TrainingData, run_dir: Path, controller=None, progress: bool = True):
         self.cfg, self.data, self.run_dir = cfg, data, Path(run_dir)
@@ -132,12 +140,18 @@ class Trainer:
         if stage != "warmup":
             dt = 1.0 / max(len(d.times) - 1, 1)
             ts = [min(max(t + k * dt, 0.0), 1.0) for k in (-1, 0, 1)]
-            offs = [m.offsets(x) if x != t else (posed.dT, posed.rot6d - m.prims.rot6d) for x in ts]
-            dTs = torch.stack([o[0] for o in offs])
-            rots = torch.stack([m.prims.rot6d + o[1] for o in offs])
+            poses = [m.pose_params(x) if x != t else (posed.T, posed.rot6d, posed.dT) for x in ts]
+            dTs = torch.stack([p[2] for p in poses])
+            rots = torch.stack([p[1] for p in poses])
             L["smooth"] = cfg.loss.smooth * losses.loss_smooth(dTs, rots)
             if stage == "main" and main_progress < cfg.loss.trans_until:
                 L["trans"] = cfg.loss.trans * losses.loss_trans(posed.dT)
+            if cfg.loss.rigid > 0 and m.prims.K > 1:
+                t_b = float(d.times[self.rng.integers(len(d.times))])
+                T_b, rot_b, _ = m.pose_params(t_b)
+                idx, w = losses.rigid_neighbours(m.prims.T, cfg.loss.rigid_k)
+                L["rigid"] = cfg.loss.rigid * losses.loss_rigid(
+                    posed.T, rotation_6d_to_matrix(posed.rot6d), T_b, rotation_6d_to_matrix(rot_b), idx, w, cfg.loss.rigid_eps)
             if m.cfg.deform:
                 back = m.inverse_offset((m.prims.T + posed.dT).detach(), t)
                 L["back"] = cfg.loss.back * losses.loss_back(posed.dT.detach(), back)
@@ -210,7 +224,7 @@ class Trainer:
         if not path.is_file():
             return False
         ckpt = torch.load(path, weights_only=False)
-        if ckpt["config"] != self.cfg.to_dict():
+        if with_new_defaults(ckpt["config"]) != self.cfg.to_dict():
             raise ValueError(f"{path}: was written with another configuration; delete it or use another work_dir")
         load_resizable(self.model, ckpt["model"])
         self.iteration, self.history, self.seconds = ckpt["iteration"], ckpt["history"], ckpt["seconds"]

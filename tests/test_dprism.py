@@ -94,6 +94,27 @@ def test_zero_dT_head_leaves_primitives_in_place(tiny_door):
     assert dT.abs().max() == 0 and dR.shape == (5, 6)
 
 
+@pytest.mark.parametrize("rotation", ["add", "left"])
+def test_rotation_offsets_compose_as_configured(tiny_door, rotation):
+    from dataclasses import replace
+
+    from dynprim_bench.sequence import load_sequence
+    from method.model import IDENTITY_6D, DPrism
+    seq = load_sequence(tiny_door)
+    cfg = replace(preset("cpu", "door").model, K=3, rotation=rotation)
+    model = DPrism(cfg, seq.motion_range, len(seq.times), np.random.default_rng(0))
+    R0 = rotation_6d_to_matrix(model.prims.rot6d)
+    torch.testing.assert_close(rotation_6d_to_matrix(model.posed_rotation(torch.zeros(3, 6))), R0)
+    c, s_ = math.cos(1.2), math.sin(1.2)
+    Q = torch.tensor([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    if rotation == "left":  # one offset, the same for every primitive, turns them all by Q in the world frame
+        dR = (matrix_to_rotation_6d(Q) - IDENTITY_6D).expand(3, 6)
+        torch.testing.assert_close(rotation_6d_to_matrix(model.posed_rotation(dR)), Q @ R0, atol=1e-5, rtol=0)
+    else:  # the paper's sum of 6D vectors
+        dR = torch.randn(3, 6)
+        torch.testing.assert_close(model.posed_rotation(dR), model.prims.rot6d + dR)
+
+
 def test_losses_on_hand_made_cases():
     img = torch.rand(16, 16, 3)
     assert float(losses.loss_gs(img, img)) == pytest.approx(0.0, abs=1e-6)
@@ -119,6 +140,22 @@ def test_losses_on_hand_made_cases():
     box = torch.tensor([[0.0, 0.0, 0.0], [1.0, 2.0, 1.0]])  # padded by 0.1 x extent: x in [-0.1, 1.1], y in [-0.2, 2.2]
     inside, out_x, out_xy = [0.5, 2.1, 1.0], [1.4, 1.0, 0.5], [-0.4, 2.6, 0.5]  # 0, 0.3, |(0.3, 0.4)| = 0.5
     assert float(losses.loss_range(torch.tensor([inside, out_x, out_xy]), box, 0.1)) == pytest.approx(0.8 / 3)
+
+
+def test_loss_rigid_zero_for_one_body_and_offset_when_parts_separate():
+    T = torch.tensor([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 2.0, 0.0]])
+    idx, w = losses.rigid_neighbours(T, 1)
+    assert idx[:, 0].tolist() == [1, 0, 0]  # nearest other centre
+    assert w[:, 0].tolist() == pytest.approx([math.exp(-1.0), math.exp(-1.0), math.exp(-4.0)])  # h = median distance = 1
+    R = torch.eye(3).expand(3, 3, 3)
+    c, s_ = math.cos(0.7), math.sin(0.7)
+    Q = torch.tensor([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    moved_T, moved_R = T @ Q.T + torch.tensor([0.3, -1.0, 2.0]), Q @ R
+    assert float(losses.loss_rigid(T, R, moved_T, moved_R, idx, w)) == pytest.approx(0.0, abs=1e-6)
+    apart = T.clone()
+    apart[1, 1] += 1.0  # primitive 1 moves by (0, 1, 0): the pairs (0, 1) and (1, 0) are each off by 1; (2, 0) is not
+    e1, e4 = math.exp(-1.0), math.exp(-4.0)
+    assert float(losses.loss_rigid(T, R, apart, R, idx, w)) == pytest.approx(2 * e1 / (2 * e1 + e4), abs=1e-6)
 
 
 def _scene(n, seed, opaque=False, corner=False, behind=False):
@@ -277,6 +314,16 @@ def test_interrupted_training_resumes_to_the_same_state(tiny_door, tmp_path):
     assert info["resumed"] and info["iterations"] == 14
     for (n, a), (_, b) in zip(full.model.state_dict().items(), resumed.model.state_dict().items()):
         torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4, msg=n)
+
+
+def test_a_checkpoint_from_before_an_option_existed_still_matches_its_default():
+    from method.train import with_new_defaults
+    cfg = preset("cpu", "door").to_dict()
+    old = {k: dict(v) if isinstance(v, dict) else v for k, v in cfg.items()}
+    del old["loss"]["rigid"], old["model"]["rotation"]  # written before these options existed
+    assert with_new_defaults(old) == cfg
+    changed = apply_overrides(preset("cpu", "door"), {"loss": {"rigid": 0.3}}).to_dict()
+    assert with_new_defaults(old) != changed  # a run asking for the new option is another configuration
 
 
 def test_crop_boxes_are_one_square_side_around_each_mask():

@@ -182,3 +182,23 @@ def test_cli_bad_input_exits_2(tiny_door, tmp_path):
     assert proc.returncode == 2 and "unknown method 'stattic'" in proc.stderr and "static" in proc.stderr
     proc = _cli("method=oracle", "object=door", f"data_dir={tmp_path / 'nowhere'}")
     assert proc.returncode == 2 and "no such sequence folder" in proc.stderr
+
+
+def test_plan_view_marks_the_moving_part_and_names_a_missing_mesh(tiny_door, tmp_path):
+    import imageio.v3 as iio
+    import trimesh
+
+    from dynprim_bench import plan_view
+    from dynprim_bench.sequence import load_sequence
+    seq = load_sequence(tiny_door)
+    assert plan_view.moving_parts(seq).tolist() == [False, True]  # door frame, leaf
+    assert plan_view.main_rotation_axis(seq) == 2  # the hinge is vertical (z up)
+    meshes = tmp_path / "meshes"
+    meshes.mkdir()
+    for f in (0, 7):
+        trimesh.Trimesh(seq.gt_vertices[f], seq.gt_faces, process=False).export(meshes / f"mesh_{f:03d}.ply")
+    out = plan_view.plan_view(seq, meshes, [0, 7], tmp_path / "plan.png")
+    assert iio.imread(out).shape[1] > iio.imread(out).shape[0]  # two panels side by side
+    assert plan_view.main(["--data", str(tiny_door), "--meshes", str(meshes), "--frames", "0,3",
+                           "--out", str(tmp_path / "x.png")]) == 2  # mesh_003.ply is missing
+    assert not (tmp_path / "x.png").exists()
