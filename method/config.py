@@ -71,6 +71,7 @@ class TrainConfig:
     # new frame is close to one the deformation already explains (large swings stay learnable).
     curriculum: float = 0.0
     curriculum_start: float = 0.05
+    curriculum_centre: float = 0.0  # the window grows from here towards both ends (0: forward from the start)
     control_every: int = 2_000  # adaptive control period (the hook; see method/control.py)
     ckpt_every: int = 1_000
     log_every: int = 50

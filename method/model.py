@@ -58,6 +58,13 @@ class DPrism(nn.Module):
         R = rotation_6d_to_matrix(IDENTITY_6D + dR) @ rotation_6d_to_matrix(self.prims.rot6d)
         return matrix_to_rotation_6d(R)
 
+    def rotation_offset(self, rot6d: torch.Tensor) -> torch.Tensor:
+        """The inverse of posed_rotation: the dR [K, 6] that gives these posed rotations."""
+        if self.cfg.rotation == "add":
+            return rot6d - self.prims.rot6d
+        Q = rotation_6d_to_matrix(rot6d) @ rotation_6d_to_matrix(self.prims.rot6d).transpose(-1, -2)
+        return matrix_to_rotation_6d(Q) - IDENTITY_6D
+
     def pose_params(self, t: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(T [K, 3], rot6d [K, 6], dT [K, 3]) in observation space at t, without the meshes."""
         dT, dR = self.offsets(t)

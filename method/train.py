@@ -140,9 +140,9 @@ class Trainer:
         if stage != "warmup":
             dt = 1.0 / max(len(d.times) - 1, 1)
             ts = [min(max(t + k * dt, 0.0), 1.0) for k in (-1, 0, 1)]
-            poses = [m.pose_params(x) if x != t else (posed.T, posed.rot6d, posed.dT) for x in ts]
-            dTs = torch.stack([p[2] for p in poses])
-            rots = torch.stack([p[1] for p in poses])
+            offs = [m.offsets(x) if x != t else (posed.dT, m.rotation_offset(posed.rot6d)) for x in ts]
+            dTs = torch.stack([o[0] for o in offs])
+            rots = torch.stack([m.posed_rotation(o[1]) for o in offs])
             L["smooth"] = cfg.loss.smooth * losses.loss_smooth(dTs, rots)
             if stage == "main" and main_progress < cfg.loss.trans_until:
                 L["trans"] = cfg.loss.trans * losses.loss_trans(posed.dT)
@@ -157,18 +157,26 @@ class Trainer:
                 L["back"] = cfg.loss.back * losses.loss_back(posed.dT.detach(), back)
         return L
 
-    def time_window(self) -> float:
-        """Latest time the current iteration may sample (1 without a curriculum)."""
+    def time_window(self) -> tuple[float, float]:
+        """The times [lo, hi] the current iteration may sample ([0, 1] without a curriculum): a
+        window around `curriculum_centre` holding `curriculum_start` of the way to each end at
+        first (warm-up), widening to the whole sequence over `curriculum` of the main stage."""
         t = self.cfg.train
         if t.curriculum <= 0:
-            return 1.0
+            return 0.0, 1.0
         frac = (self.iteration - t.warmup_iters) / max(t.curriculum * t.main_iters, 1)
-        return float(t.curriculum_start + (1 - t.curriculum_start) * min(max(frac, 0.0), 1.0))
+        reach = t.curriculum_start + (1 - t.curriculum_start) * min(max(frac, 0.0), 1.0)
+        c = t.curriculum_centre
+        return float(c - reach * c), float(c + reach * (1 - c))
 
     def sample_frame(self) -> int:
         if self.cfg.train.curriculum <= 0:
             return int(self.rng.integers(len(self.data.times)))
-        allowed = self._frame_order[: max(1, int(np.searchsorted(self._sorted_times, self.time_window(), "right")))]
+        lo, hi = self.time_window()
+        allowed = self._frame_order[np.searchsorted(self._sorted_times, lo, "left"):
+                                    np.searchsorted(self._sorted_times, hi, "right")]
+        if len(allowed) == 0:  # a window narrower than the frame spacing: the nearest frame
+            allowed = self._frame_order[[int(np.argmin(np.abs(self._sorted_times - 0.5 * (lo + hi))))]]
         return int(allowed[self.rng.integers(len(allowed))])
 
     def silhouette_sigma(self) -> float:

@@ -107,6 +107,9 @@ def test_rotation_offsets_compose_as_configured(tiny_door, rotation):
     torch.testing.assert_close(rotation_6d_to_matrix(model.posed_rotation(torch.zeros(3, 6))), R0)
     c, s_ = math.cos(1.2), math.sin(1.2)
     Q = torch.tensor([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    posed = model.posed_rotation(torch.randn(3, 6))
+    torch.testing.assert_close(rotation_6d_to_matrix(model.posed_rotation(model.rotation_offset(posed))),
+                               rotation_6d_to_matrix(posed), atol=1e-5, rtol=0)  # rotation_offset inverts it
     if rotation == "left":  # one offset, the same for every primitive, turns them all by Q in the world frame
         dR = (matrix_to_rotation_6d(Q) - IDENTITY_6D).expand(3, 6)
         torch.testing.assert_close(rotation_6d_to_matrix(model.posed_rotation(dR)), Q @ R0, atol=1e-5, rtol=0)
@@ -298,9 +301,22 @@ def test_time_curriculum_widens_the_sampled_window(tiny_door, tmp_path):
     times = tr.data.times  # 8 frames: 0, 1/7, ..., 1
     for it, window in [(0, 0.2), (10, 0.2), (35, 0.6), (60, 1.0), (109, 1.0)]:
         tr.iteration = it
-        assert tr.time_window() == pytest.approx(window)
+        assert tr.time_window() == pytest.approx((0.0, window))
         sampled = {tr.sample_frame() for _ in range(200)}
         assert sampled == {i for i in range(len(times)) if times[i] <= window + 1e-12}
+
+
+def test_centred_curriculum_grows_towards_both_ends(tiny_door, tmp_path):
+    tr = _tiny_trainer(tiny_door, tmp_path, (10, 100, 0), curriculum=0.5, curriculum_start=0.2, curriculum_centre=0.5)
+    times = tr.data.times  # 8 frames: 0, 1/7, ..., 1
+    for it, (lo, hi) in [(0, (0.4, 0.6)), (35, (0.2, 0.8)), (60, (0.0, 1.0))]:
+        tr.iteration = it
+        assert tr.time_window() == pytest.approx((lo, hi))
+        sampled = {tr.sample_frame() for _ in range(200)}
+        assert sampled == {i for i in range(len(times)) if lo - 1e-12 <= times[i] <= hi + 1e-12}
+    tr.iteration = 0
+    tr.cfg.train.curriculum_start, tr.cfg.train.curriculum_centre = 0.01, 0.45  # [0.4455, 0.4555]: no frame
+    assert {tr.sample_frame() for _ in range(50)} == {3}  # the nearest, t = 3/7
 
 
 def test_interrupted_training_resumes_to_the_same_state(tiny_door, tmp_path):
