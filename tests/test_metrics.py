@@ -1,4 +1,5 @@
 import numpy as np
+from scipy.spatial.distance import cdist
 import pytest
 import trimesh
 
@@ -62,6 +63,23 @@ def test_emd_on_hand_computed_sets(solver):
     assert geometry.earth_movers_distance(pts, pts[rng.permutation(64)], solver) == pytest.approx(0.0, abs=1e-12)
     # a translation by d moves every point by |d|; the matching cannot do better than |d|
     assert geometry.earth_movers_distance(pts, pts + [0.0, 0.0, 0.01], solver) == pytest.approx(0.01, abs=1e-9)
+
+
+@pytest.mark.parametrize("solver", ["lsa", "pot"])
+def test_emd_with_shared_points_equals_the_full_assignment(solver):
+    import ot
+    line = lambda *xs: np.array([[x, 0.0, 0.0] for x in xs])
+    # shared 0 and 1 stay put; 5 goes to 2: (0 + 0 + 3) / 3
+    assert geometry.earth_movers_distance(line(0, 1, 5), line(2, 0, 1), solver) == pytest.approx(1.0)
+    rng = np.random.default_rng(3)
+    a = rng.random((120, 3))
+    a[10:20] = a[0]  # duplicates inside one set: each copy pairs at most once
+    b = np.concatenate([a[rng.permutation(120)[:70]], rng.random((50, 3))])
+    keep_a, keep_b = geometry.shared_points(a, b)
+    assert keep_a.sum() == keep_b.sum() == 70
+    cost = cdist(a, b)
+    full = float(np.sum(ot.emd(np.full(120, 1 / 120), np.full(120, 1 / 120), cost) * cost))
+    assert geometry.earth_movers_distance(a, b, solver) == pytest.approx(full, rel=1e-9)
 
 
 def test_emd_solvers_agree():

@@ -27,29 +27,51 @@ def chamfer_distance(a: np.ndarray, b: np.ndarray) -> float:
     return float(0.5 * (np.mean(d_ab ** 2) + np.mean(d_ba ** 2)))
 
 
+def shared_points(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Boolean masks over a [M, 3] and b [M, 3] of a largest one-to-one pairing of bit-identical
+    rows (a multiset intersection)."""
+    keep_a, keep_b = np.zeros(len(a), bool), np.zeros(len(b), bool)
+    free: dict[bytes, list[int]] = {}
+    for j, row in enumerate(np.ascontiguousarray(b, dtype=np.float64)):
+        free.setdefault(row.tobytes(), []).append(j)
+    for i, row in enumerate(np.ascontiguousarray(a, dtype=np.float64)):
+        js = free.get(row.tobytes())
+        if js:
+            keep_a[i], keep_b[js.pop()] = True, True
+    return keep_a, keep_b
+
+
 def earth_movers_distance(a: np.ndarray, b: np.ndarray, solver: str = "pot") -> float:
     """Exact EMD between two equal-size point sets with uniform weights: the mean Euclidean
     (unsquared) distance of the optimal one-to-one matching, scene units, lower is better.
 
     a, b [M, 3]. With uniform weights and equal sizes the optimal transport plan is a permutation,
     so the assignment problem is exact: solver "lsa" (scipy's linear_sum_assignment) and "pot"
-    (POT's network simplex `ot.emd`, the harness default) give the same value. Speed depends on the
-    sets: at M = 2048 POT takes ~0.05 s when the sets nearly coincide and ~0.6 s when they are far
-    apart; "lsa" is faster on the first and ~2-3x slower on the second. A permutation of `a` as `b`
-    gives exactly 0.
+    (POT's network simplex `ot.emd`, the harness default) give the same value. Points present in
+    both sets are matched to each other first: with a metric cost, W1 depends only on the
+    difference of the two measures (Kantorovich-Rubinstein), so mass shared by both stays put in
+    an optimal plan and the rest is solved alone, still exactly (samples of a part that a
+    prediction has exactly right coincide, as both meshes are sampled with the same seed). Speed
+    depends on the sets: at M = 2048 POT takes ~0.5 s per frame on separated sets, lsa ~3x that.
+    A permutation of `a` as `b` gives exactly 0.
     """
     if a.shape != b.shape:
         raise ValueError(f"EMD needs equal-size sets, got {a.shape} and {b.shape}")
+    if solver not in ("lsa", "pot"):
+        raise ValueError(f"unknown EMD solver {solver!r} (lsa or pot)")
+    n = len(a)
+    shared_a, shared_b = shared_points(a, b)
+    a, b = a[~shared_a], b[~shared_b]
+    if len(a) == 0:
+        return 0.0
     cost = cdist(a, b)
     if solver == "lsa":
         rows, cols = linear_sum_assignment(cost)
-        return float(cost[rows, cols].mean())
-    if solver == "pot":
-        import ot
+        return float(cost[rows, cols].sum() / n)
+    import ot
 
-        w = np.full(len(a), 1.0 / len(a))
-        return float(np.sum(ot.emd(w, w, cost) * cost))
-    raise ValueError(f"unknown EMD solver {solver!r} (lsa or pot)")
+    w = np.full(len(a), 1.0 / len(a))
+    return float(np.sum(ot.emd(w, w, cost) * cost) * len(a) / n)
 
 
 def surface_points(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int) -> np.ndarray:
