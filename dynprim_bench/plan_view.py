@@ -7,6 +7,8 @@ each time, which the per-frame numbers do not show.
 
 GT surface samples are grey (static part) or blue (parts that move), the prediction's red.
 Meshes are read as <meshes>/mesh_<frame:03d>.ply, the layout D-Prism's run folder and the GT use.
+The evaluate CLI writes the same figure as results/<method>/<object>/plan_view.png for every
+method that gives meshes.
 """
 from __future__ import annotations
 
@@ -56,14 +58,31 @@ def main_rotation_axis(seq: Sequence) -> int:
     return int(np.argmax(np.abs(axis)))
 
 
-def plan_view(seq: Sequence, mesh_dir: Path, frames: list[int], out: Path, n: int = 4000,
-              view_axis: int | None = None):
-    """Writes the figure to `out` (PNG); view_axis (0, 1, 2) or None for main_rotation_axis."""
+def default_frames(seq: Sequence) -> list[int]:
+    return [int(round(f * (len(seq.times) - 1))) for f in DEFAULT_FRACTIONS]
+
+
+def meshes_from_folder(mesh_dir: Path, frames: list[int]) -> dict[int, trimesh.Trimesh]:
+    """{frame: mesh} from <mesh_dir>/mesh_<frame:03d>.ply; a missing file is a named error."""
+    out = {}
+    for f in frames:
+        path = Path(mesh_dir) / f"mesh_{f:03d}.ply"
+        if not path.is_file():
+            raise SequenceError(f"{path}: missing (no predicted mesh for frame {f})")
+        out[f] = trimesh.load(path, process=False, force="mesh")
+    return out
+
+
+def plan_view(seq: Sequence, predicted: dict[int, trimesh.Trimesh], out: Path, n: int = 4000,
+              view_axis: int | None = None, title: str | None = None) -> Path:
+    """Writes the figure for the frames in `predicted` ({frame: mesh}) to `out` (PNG); view_axis
+    (0, 1, 2) or None for main_rotation_axis."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    frames = sorted(predicted)
     view_axis = main_rotation_axis(seq) if view_axis is None else view_axis
     axes2d = [a for a in range(3) if a != view_axis]
     moving = moving_parts(seq) if seq.part_labels is not None and seq.part_poses is not None else None
@@ -73,12 +92,9 @@ def plan_view(seq: Sequence, mesh_dir: Path, frames: list[int], out: Path, n: in
     for ax, f in zip(axes[0], frames):
         if not 0 <= f < len(seq.times):
             raise SequenceError(f"{seq.root}: frame {f} is outside 0..{len(seq.times) - 1}")
-        path = mesh_dir / f"mesh_{f:03d}.ply"
-        if not path.is_file():
-            raise SequenceError(f"{path}: missing (no predicted mesh for frame {f})")
         gt = trimesh.Trimesh(seq.gt_vertices[f], seq.gt_faces, process=False)
         g, g_faces = surface_samples(gt, n)
-        p, _ = surface_samples(trimesh.load(path, process=False, force="mesh"), n)
+        p, _ = surface_samples(predicted[f], n)
         colour = np.full(len(g), "0.6", dtype=object)
         if moving is not None:
             face_part = seq.part_labels[seq.gt_faces[g_faces, 0]]
@@ -91,7 +107,8 @@ def plan_view(seq: Sequence, mesh_dir: Path, frames: list[int], out: Path, n: in
         ax.set_title(f"frame {f} (t = {seq.times[f]:.2f})", fontsize=9)
         ax.set_xlabel(AXES[axes2d[0]])
     axes[0][0].set_ylabel(AXES[axes2d[1]])
-    fig.suptitle(f"{seq.name}: view along {AXES[view_axis]}, GT grey (static) / blue (moving), prediction red", fontsize=10)
+    fig.suptitle(f"{title or seq.name}: view along {AXES[view_axis]}, GT grey (static) / blue (moving), "
+                 "prediction red", fontsize=10)
     save_figure(fig, out)
     plt.close(fig)
     return out
@@ -107,12 +124,11 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     try:
         seq = load_sequence(args.data)
-        frames = ([int(x) for x in args.frames.split(",")] if args.frames else
-                  [int(round(f * (len(seq.times) - 1))) for f in DEFAULT_FRACTIONS])
+        frames = [int(x) for x in args.frames.split(",")] if args.frames else default_frames(seq)
         if seq.gt_vertices is None:
             raise SequenceError(f"{args.data}: has no GT meshes")
         axis = AXES.index(args.axis) if args.axis else None
-        print(plan_view(seq, args.meshes, frames, args.out, view_axis=axis))
+        print(plan_view(seq, meshes_from_folder(args.meshes, frames), args.out, view_axis=axis))
     except (BenchmarkError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

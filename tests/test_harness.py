@@ -169,6 +169,7 @@ def test_cli_end_to_end_and_leaderboard(tiny_door, tmp_path):
     assert record["versions"]["numpy"] == np.__version__
     assert (results / "oracle" / "door" / "per_frame.csv").read_text().startswith("frame,time,EPE")
     assert (results / "oracle" / "door" / "per_frame.png").stat().st_size > 1000
+    assert (results / "oracle" / "door" / "plan_view.png").stat().st_size > 1000  # oracle gives meshes
     table = build_leaderboard(results)
     ours = table[table.source == "dynprim-bench"]
     assert set(ours.metric) >= {"EPE", "CD_d_1e-3", "EMD_d", "PSNR"}
@@ -197,7 +198,7 @@ def test_plan_view_marks_the_moving_part_and_names_a_missing_mesh(tiny_door, tmp
     meshes.mkdir()
     for f in (0, 7):
         trimesh.Trimesh(seq.gt_vertices[f], seq.gt_faces, process=False).export(meshes / f"mesh_{f:03d}.ply")
-    out = plan_view.plan_view(seq, meshes, [0, 7], tmp_path / "plan.png")
+    out = plan_view.plan_view(seq, plan_view.meshes_from_folder(meshes, [0, 7]), tmp_path / "plan.png")
     assert iio.imread(out).shape[1] > iio.imread(out).shape[0]  # two panels side by side
     assert plan_view.main(["--data", str(tiny_door), "--meshes", str(meshes), "--frames", "0,3",
                            "--out", str(tmp_path / "x.png")]) == 2  # mesh_003.ply is missing
