@@ -138,20 +138,17 @@ def run_one(cfg, method_name: str, obj: str) -> dict:
         table = pd.DataFrame({"frame": np.arange(len(seq.times)), "time": seq.times, **result.per_frame})
         write_csv(table, out / "per_frame.csv")
         _plot_per_frame(table, f"{method_name} on {obj}", out / "per_frame.png")
-    if result.metrics.get("CD_d_1e-3") is not None:
-        _plan_view(seq, method, f"{method_name} on {obj}", out / "plan_view.png")
+    if result.meshes is not None and result.metrics.get("CD_d_1e-3") is not None:
+        _plan_view(seq, *result.meshes, f"{method_name} on {obj}", out / "plan_view.png")
     return record
 
 
-def _plan_view(seq, method, title: str, path: Path) -> None:
-    """GT vs the method's meshes at a few frames, seen along the main rotation axis."""
+def _plan_view(seq, verts: np.ndarray, faces: np.ndarray, title: str, path: Path) -> None:
+    """GT vs the scored meshes at a few frames, seen along the main rotation axis."""
     import trimesh
 
     frames = plan_view.default_frames(seq)
-    verts, faces = method.meshes(seq.times.copy())  # all times, as scored (adapters may expect them)
-    faces = np.asarray(faces[0] if isinstance(faces, list) else faces)
-    plan_view.plan_view(seq, {f: trimesh.Trimesh(np.asarray(verts[f]), faces, process=False) for f in frames}, path,
-                        title=title)
+    plan_view.plan_view(seq, {f: trimesh.Trimesh(verts[f], faces, process=False) for f in frames}, path, title=title)
 
 
 def _plot_per_frame(table, title: str, path: Path) -> None:

@@ -53,6 +53,7 @@ class Result:
     per_frame: dict = field(default_factory=dict)  # column -> [T] array
     extra: dict = field(default_factory=dict)
     seconds: dict = field(default_factory=dict)
+    meshes: tuple | None = None  # (vertices [T, V, 3], faces [F, 3]) as scored, for figures; not written
 
 
 def check_prediction(arr, shape: tuple, what: str, method: str) -> np.ndarray:
@@ -110,6 +111,7 @@ def score_meshes(seq: Sequence, method: Method, cfg: MeshConfig, result: Result,
     if faces.ndim != 2 or faces.shape[1] != 3 or faces.min() < 0 or faces.max() >= verts.shape[1]:
         raise PredictionError(f"method {method.name!r}: meshes() faces must be [F, 3] indices into {verts.shape[1]} vertices")
 
+    result.meshes = (verts, faces)
     if cfg.variant not in ("surface", "dgmesh"):
         raise ValueError(f"unknown CD variant {cfg.variant!r} (surface or dgmesh)")
     stride = max(1, cfg.emd_stride)

@@ -27,12 +27,6 @@ AXES = "xyz"
 DEFAULT_FRACTIONS = (0.0, 0.05, 0.15, 0.5, 0.75)
 
 
-def surface_samples(mesh: trimesh.Trimesh, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """n area-weighted surface points [n, 3] and the face each lies on [n]."""
-    points, faces = trimesh.sample.sample_surface(mesh, n, seed=seed)
-    return points, faces
-
-
 def moving_parts(seq: Sequence) -> np.ndarray:
     """Boolean per part: does its pose change over the sequence (more than 1e-4 in any entry)?"""
     poses = seq.part_poses  # [T, P, 4, 4]
@@ -93,8 +87,8 @@ def plan_view(seq: Sequence, predicted: dict[int, trimesh.Trimesh], out: Path, n
         if not 0 <= f < len(seq.times):
             raise SequenceError(f"{seq.root}: frame {f} is outside 0..{len(seq.times) - 1}")
         gt = trimesh.Trimesh(seq.gt_vertices[f], seq.gt_faces, process=False)
-        g, g_faces = surface_samples(gt, n)
-        p, _ = surface_samples(predicted[f], n)
+        g, g_faces = trimesh.sample.sample_surface(gt, n, seed=0)
+        p, _ = trimesh.sample.sample_surface(predicted[f], n, seed=0)
         colour = np.full(len(g), "0.6", dtype=object)
         if moving is not None:
             face_part = seq.part_labels[seq.gt_faces[g_faces, 0]]

@@ -30,6 +30,8 @@ class DPrism(nn.Module):
     def __init__(self, cfg: ModelConfig, motion_range: np.ndarray, n_frames: int, rng: np.random.Generator):
         super().__init__()
         self.cfg = replace(cfg)  # a copy: adaptive control updates K here, not in the run configuration
+        if cfg.rotation not in ("add", "left"):
+            raise ValueError(f"unknown D-Prism model.rotation {cfg.rotation!r} (add or left)")
         self.prims = Primitives.random_init(cfg.K, motion_range, cfg.s_scene, rng, cfg.ico_level)
         self.gaussians = BoundGaussians(self.prims.faces, cfg.n_gs, cfg.K, cfg.sh_degree, rng, self.prims.ico_vertices)
         self.deform = DeformNetwork(cfg.net_depth, cfg.net_width, cfg.k_pos, cfg.k_time)

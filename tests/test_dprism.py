@@ -116,6 +116,8 @@ def test_rotation_offsets_compose_as_configured(tiny_door, rotation):
     else:  # the paper's sum of 6D vectors
         dR = torch.randn(3, 6)
         torch.testing.assert_close(model.posed_rotation(dR), model.prims.rot6d + dR)
+        with pytest.raises(ValueError, match="model.rotation 'spin'"):
+            DPrism(replace(cfg, rotation="spin"), seq.motion_range, len(seq.times), np.random.default_rng(0))
 
 
 def test_losses_on_hand_made_cases():

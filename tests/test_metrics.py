@@ -75,8 +75,8 @@ def test_emd_with_shared_points_equals_the_full_assignment(solver):
     a = rng.random((120, 3))
     a[10:20] = a[0]  # duplicates inside one set: each copy pairs at most once
     b = np.concatenate([a[rng.permutation(120)[:70]], rng.random((50, 3))])
-    keep_a, keep_b = geometry.shared_points(a, b)
-    assert keep_a.sum() == keep_b.sum() == 70
+    shared_a, shared_b = geometry.shared_points(a, b)
+    assert shared_a.sum() == shared_b.sum() == 70
     cost = cdist(a, b)
     full = float(np.sum(ot.emd(np.full(120, 1 / 120), np.full(120, 1 / 120), cost) * cost))
     assert geometry.earth_movers_distance(a, b, solver) == pytest.approx(full, rel=1e-9)

@@ -30,15 +30,15 @@ def chamfer_distance(a: np.ndarray, b: np.ndarray) -> float:
 def shared_points(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Boolean masks over a [M, 3] and b [M, 3] of a largest one-to-one pairing of bit-identical
     rows (a multiset intersection)."""
-    keep_a, keep_b = np.zeros(len(a), bool), np.zeros(len(b), bool)
+    shared_a, shared_b = np.zeros(len(a), bool), np.zeros(len(b), bool)
     free: dict[bytes, list[int]] = {}
     for j, row in enumerate(np.ascontiguousarray(b, dtype=np.float64)):
         free.setdefault(row.tobytes(), []).append(j)
     for i, row in enumerate(np.ascontiguousarray(a, dtype=np.float64)):
         js = free.get(row.tobytes())
         if js:
-            keep_a[i], keep_b[js.pop()] = True, True
-    return keep_a, keep_b
+            shared_a[i], shared_b[js.pop()] = True, True
+    return shared_a, shared_b
 
 
 def earth_movers_distance(a: np.ndarray, b: np.ndarray, solver: str = "pot") -> float:
