@@ -46,10 +46,6 @@ class LossConfig:
     rigid: float = 0.0  # ours: L_rigid (losses.loss_rigid) between each primitive and its canonical neighbours
     rigid_k: int = 4
     rigid_eps: float = 0.0
-    rigid_pairs: str = "canonical"  # "canonical": rigid_k nearest canonical centres; "motion": all, by motion affinity
-    rigid_sigma: float = 0.1  # "motion": affinity width (scene units of offset RMS over time)
-    rigid_from: float = 0.0  # L_rigid starts after this fraction of the main stage
-    rigid_times: int = 8  # "motion": timestamps the affinity is measured on
     trans_until: float = 0.3  # L_trans is applied during this fraction of the main stage ("early")
     vol_until: float = 1.0  # L_vol is applied during warm-up and this fraction of the main stage
     over_points: int = 64  # points sampled inside each primitive for L_over

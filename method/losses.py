@@ -93,21 +93,6 @@ def rigid_neighbours(T: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tenso
     return idx, torch.exp(-(dist / h) ** 2)
 
 
-def motion_neighbours(T: torch.Tensor, R: torch.Tensor, sigma: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """Every other primitive as a neighbour (-> idx [K, K-1]), weighted by how rigidly it already
-    moves with i: w_ij = exp(-(d_ij / sigma)^2), d_ij = RMS over the S sampled times of the offset
-    of j in i's frame, R_it^T (T_jt - T_it), about its mean, the larger of d_ij and d_ji (scene units). T [S, K, 3], R [S, K, 3, 3]
-    posed at S times; no gradient. Pairs on one part keep w ~ 1, pairs across a joint w ~ 0."""
-    T, R = T.detach(), R.detach()
-    K = T.shape[1]
-    local = torch.einsum("siba,sijb->sija", R, T[:, None, :, :] - T[:, :, None, :])  # [S, i, j, 3]
-    d = (local - local.mean(0, keepdim=True)).pow(2).sum(-1).mean(0).sqrt()  # [K, K]
-    d = torch.maximum(d, d.T)  # j fixed in i's frame is not enough when i sits on j's axis of rotation
-    others = ~torch.eye(K, dtype=torch.bool)
-    idx = torch.arange(K).expand(K, K)[others].reshape(K, K - 1)
-    return idx, torch.exp(-(d[others].reshape(K, K - 1) / sigma) ** 2)
-
-
 def loss_rigid(T_a: torch.Tensor, R_a: torch.Tensor, T_b: torch.Tensor, R_b: torch.Tensor,
                idx: torch.Tensor, w: torch.Tensor, eps: float = 0.0) -> torch.Tensor:
     """Ours (not in the paper; Dynamic 3D Gaussians' local rigidity on primitive centres): the offset

@@ -146,30 +146,16 @@ class Trainer:
             L["smooth"] = cfg.loss.smooth * losses.loss_smooth(dTs, rots)
             if stage == "main" and main_progress < cfg.loss.trans_until:
                 L["trans"] = cfg.loss.trans * losses.loss_trans(posed.dT)
-            if cfg.loss.rigid > 0 and m.prims.K > 1 and main_progress >= cfg.loss.rigid_from:
+            if cfg.loss.rigid > 0 and m.prims.K > 1:
                 t_b = float(d.times[self.rng.integers(len(d.times))])
                 T_b, rot_b, _ = m.pose_params(t_b)
-                idx, w = self.rigid_pairs()
+                idx, w = losses.rigid_neighbours(m.prims.T, cfg.loss.rigid_k)
                 L["rigid"] = cfg.loss.rigid * losses.loss_rigid(
                     posed.T, rotation_6d_to_matrix(posed.rot6d), T_b, rotation_6d_to_matrix(rot_b), idx, w, cfg.loss.rigid_eps)
             if m.cfg.deform:
                 back = m.inverse_offset((m.prims.T + posed.dT).detach(), t)
                 L["back"] = cfg.loss.back * losses.loss_back(posed.dT.detach(), back)
         return L
-
-    def rigid_pairs(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """Neighbours and weights of L_rigid: canonical kNN, or every pair weighted by how rigidly it
-        moves now (measured at `rigid_times` evenly spaced times, no gradient)."""
-        lc, m = self.cfg.loss, self.model
-        if lc.rigid_pairs == "canonical":
-            return losses.rigid_neighbours(m.prims.T, lc.rigid_k)
-        if lc.rigid_pairs != "motion":
-            raise ValueError(f"unknown D-Prism loss.rigid_pairs {lc.rigid_pairs!r} (canonical or motion)")
-        with torch.no_grad():
-            poses = [m.pose_params(float(t)) for t in np.linspace(0.0, 1.0, lc.rigid_times)]
-            T = torch.stack([p[0] for p in poses])
-            R = rotation_6d_to_matrix(torch.stack([p[1] for p in poses]))
-        return losses.motion_neighbours(T, R, lc.rigid_sigma)
 
     def time_window(self) -> tuple[float, float]:
         """The times [lo, hi] the current iteration may sample ([0, 1] without a curriculum): a

@@ -163,26 +163,6 @@ def test_loss_rigid_zero_for_one_body_and_offset_when_parts_separate():
     assert float(losses.loss_rigid(T, R, apart, R, idx, w)) == pytest.approx(2 * e1 / (2 * e1 + e4), abs=1e-6)
 
 
-def test_motion_neighbours_weight_pairs_by_how_rigidly_they_move():
-    """Primitives 0 and 1 turn about z as one body (0 on the axis); 2 stays put at (0, 1, 0)."""
-    S = 5
-    T, R = torch.zeros(S, 3, 3), torch.eye(3).repeat(S, 3, 1, 1)
-    for s in range(S):
-        c, s_ = math.cos(0.3 * s), math.sin(0.3 * s)
-        Q = torch.tensor([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
-        T[s, 1], R[s, 0], R[s, 1] = Q @ torch.tensor([1.0, 0.0, 0.0]), Q, Q
-        T[s, 2] = torch.tensor([0.0, 1.0, 0.0])
-    idx, w = losses.motion_neighbours(T, R, sigma=0.5)
-    assert idx.tolist() == [[1, 2], [0, 2], [0, 1]]
-    assert w[0, 0] == pytest.approx(1.0) and w[1, 0] == pytest.approx(1.0)  # one body: no offset change
-    # 2 seen from 0 goes round the unit circle at angles 0, -0.3, ... -1.2: offset RMS about the mean
-    ang = -0.3 * torch.arange(S, dtype=torch.float64)
-    ring = torch.stack([-torch.sin(ang), torch.cos(ang)], -1)
-    d02 = float((ring - ring.mean(0)).pow(2).sum(-1).mean().sqrt())
-    assert 0.2 < d02 < 0.6 and float(w[0, 1]) == pytest.approx(math.exp(-(d02 / 0.5) ** 2), rel=1e-4)
-    assert float(w[2, 0]) == float(w[0, 1])  # symmetric, though 0's centre never moves in 2's frame
-
-
 def _scene(n, seed, opaque=False, corner=False, behind=False):
     g = torch.Generator().manual_seed(seed)
     means = (torch.rand(n, 3, generator=g) - 0.5)
