@@ -72,10 +72,6 @@ class TrainConfig:
     curriculum: float = 0.0
     curriculum_start: float = 0.05
     curriculum_centre: float = 0.0  # the window grows from here towards both ends (0: forward from the start)
-    # Ours (off: 0): in the main stage, draw a frame with probability (1 - w) / N + w x its share of
-    # the data losses (L_gs + L_mask) last seen on it, so frames the shared canonical no longer fits
-    # come back sooner (unseen frames count as 1.0, so all are seen first).
-    loss_sampling: float = 0.0
     control_every: int = 2_000  # adaptive control period (the hook; see method/control.py)
     ckpt_every: int = 1_000
     log_every: int = 50

@@ -59,7 +59,6 @@ class Trainer:
         self.optimizer = None
         self._last_centres = None  # rendered Gaussian centres whose gradient the clone rule reads
         self._box = torch.tensor(np.asarray(data.motion_range), dtype=torch.float32)
-        self._frame_loss = np.ones(len(data.times))  # data loss last seen on each frame (loss_sampling)
         self._frame_order = np.argsort(data.times, kind="stable")
         self._sorted_times = np.asarray(data.times)[self._frame_order]
 
@@ -171,10 +170,6 @@ class Trainer:
         return float(c - reach * c), float(c + reach * (1 - c))
 
     def sample_frame(self) -> int:
-        w = self.cfg.train.loss_sampling
-        if w > 0 and self.stage() == "main":
-            p = (1 - w) / len(self._frame_loss) + w * self._frame_loss / self._frame_loss.sum()
-            return int(self.rng.choice(len(p), p=p / p.sum()))
         if self.cfg.train.curriculum <= 0:
             return int(self.rng.integers(len(self.data.times)))
         lo, hi = self.time_window()
@@ -206,7 +201,6 @@ class Trainer:
         i = self.sample_frame()
         L = self.losses(i)
         total = sum(L.values())
-        self._frame_loss[i] = float(L["gs"].detach() + L["mask"].detach())
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
         if self._last_centres is not None:
@@ -229,7 +223,6 @@ class Trainer:
         torch.save({"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict() if self.optimizer else None,
                     "stage": self._stage, "iteration": self.iteration, "rng": self.rng.bit_generator.state,
                     "torch_rng": torch.get_rng_state(), "history": self.history, "seconds": self.seconds,
-                    "frame_loss": self._frame_loss,
                     "config": self.cfg.to_dict(), "controller": getattr(self.controller, "state", lambda: None)()}, tmp)
         os.replace(tmp, path)
         return path
@@ -245,8 +238,6 @@ class Trainer:
         self.iteration, self.history, self.seconds = ckpt["iteration"], ckpt["history"], ckpt["seconds"]
         self.rng.bit_generator.state = ckpt["rng"]
         torch.set_rng_state(ckpt["torch_rng"])
-        if "frame_loss" in ckpt:
-            self._frame_loss = np.asarray(ckpt["frame_loss"], dtype=np.float64)
         if ckpt.get("controller") is not None and hasattr(self.controller, "load_state"):
             self.controller.load_state(ckpt["controller"])
         if ckpt["optimizer"] is not None and ckpt["stage"] == self.stage():

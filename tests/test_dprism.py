@@ -321,25 +321,6 @@ def test_centred_curriculum_grows_towards_both_ends(tiny_door, tmp_path):
     assert {tr.sample_frame() for _ in range(50)} == {3}  # the nearest, t = 3/7
 
 
-def test_loss_sampling_draws_frames_by_their_last_data_loss(tiny_door, tmp_path):
-    tr = _tiny_trainer(tiny_door, tmp_path, (10, 100, 0), loss_sampling=1.0)
-    n = len(tr.data.times)
-    tr._frame_loss = np.zeros(n)
-    tr._frame_loss[[2, 5]] = [0.03, 0.01]
-    tr.iteration = 0  # warm-up: uniform
-    assert len({tr.sample_frame() for _ in range(300)}) == n
-    tr.iteration = 50  # main stage, w = 1: only the frames with a loss, 3:1
-    draws = np.array([tr.sample_frame() for _ in range(4000)])
-    assert set(draws.tolist()) == {2, 5} and abs((draws == 2).mean() - 0.75) < 0.03
-    tr.cfg.train.loss_sampling = 0.5  # half uniform: frame 2 gets 0.5 / n + 0.5 * 0.75
-    draws = np.array([tr.sample_frame() for _ in range(4000)])
-    assert abs((draws == 2).mean() - (0.5 / n + 0.375)) < 0.03 and len(set(draws.tolist())) == n
-    before = tr._frame_loss.copy()
-    tr.step()  # the drawn frame's entry becomes its L_gs + L_mask
-    changed = np.flatnonzero(tr._frame_loss != before)
-    assert len(changed) == 1 and 0 < tr._frame_loss[changed[0]] < 1
-
-
 def test_interrupted_training_resumes_to_the_same_state(tiny_door, tmp_path):
     full = _tiny_trainer(tiny_door, tmp_path / "full", (4, 8, 2))
     full.run()
