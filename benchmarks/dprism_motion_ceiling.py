@@ -19,7 +19,6 @@ from dynprim_bench.adapters import make_method
 from dynprim_bench.harness import MeshConfig, RenderConfig, TrackingConfig, evaluate
 from dynprim_bench.metrics import geometry
 from dynprim_bench.sequence import load_sequence
-from method import export
 from method.rotation import rotation_6d_to_matrix
 
 FRAMES_SHOWN = (0.0, 0.075, 0.15, 0.5, 1.0)
@@ -55,11 +54,9 @@ def fit_network(model, times, target: torch.Tensor, steps: int, seed: int = 0) -
 
 
 def report(tag: str, seq, method) -> None:
-    model = method.trainer.model
-    method.alive = (model.prims.opacity > 0.3).detach().numpy()
+    method.refresh_alive()
     frames = [int(round(t * (len(seq.times) - 1))) for t in FRAMES_SHOWN]
-    with torch.no_grad():
-        verts, faces = export.mesh_sequence(model, seq.times[frames], np.ones(model.prims.K, bool))
+    verts, faces = method.meshes(seq.times[frames])  # what the harness scores
     cds = [1e3 * geometry.chamfer_distance(geometry.surface_points(v, faces, 5000, 0),
                                            geometry.surface_points(seq.gt_vertices[f], seq.gt_faces, 5000, 0))
            for v, f in zip(verts, frames)]
@@ -88,7 +85,7 @@ def main() -> None:
     if args.continue_iters:
         tr = method.trainer
         tr.iteration = tr.cfg.train.warmup_iters + tr.cfg.train.main_iters // 2  # past L_trans
-        tr._stage = None  # a fresh optimiser
+        tr.build_optimizer()  # a fresh Adam for the main stage
         for _ in range(args.continue_iters):
             tr.step()
         report(f"+{args.continue_iters} image iterations", seq, method)

@@ -67,10 +67,15 @@ class DPrismMethod(Method):
         self.train_info = self.trainer.run()
         self.model = self.trainer.model.eval()
         self.workdir = workdir
+        self.refresh_alive()
+        self._export(sequence)
+
+    def refresh_alive(self) -> None:
+        """Which primitives answer (opacity above the pruning threshold; all if none is), read
+        again from the model: call after changing the model outside fit()."""
         self.alive = (self.model.prims.opacity > ALIVE_OPACITY).detach().numpy()
         if not self.alive.any():
             self.alive[:] = True
-        self._export(sequence)
 
     @torch.no_grad()
     def _export(self, seq) -> None:
