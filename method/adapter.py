@@ -61,10 +61,6 @@ class DPrismMethod(Method):
         self.seq = sequence
         self.cfg = self.config_for(sequence.meta.get("object", sequence.name))
         data = TrainingData.from_sequence(sequence, self.cfg.train.resolution, crop=self.cfg.train.crop)
-        if self.cfg.loss.flow > 0:
-            from .flow import training_flows
-            data.flows = training_flows(sequence, data, self.cfg.loss.flow_resolution, self.cfg.train.crop,
-                                        self.cfg.loss.flow_gap, bool(self.options.get("progress", True)))
         controller = AdaptiveControl(self.cfg.control) if self.cfg.control.enabled else NoControl()
         self.trainer = Trainer(self.cfg, data, workdir, controller=controller, progress=bool(self.options.get("progress", True)))
         self.pixel_scale = data.pixel_scale

@@ -46,11 +46,6 @@ class LossConfig:
     rigid: float = 0.0  # ours: L_rigid (losses.loss_rigid) between each primitive and its canonical neighbours
     rigid_k: int = 4
     rigid_eps: float = 0.0
-    # Ours (not in the paper): L_flow (losses.loss_flow), rendered 2D motion of the Gaussians between
-    # a frame and the one `flow_gap` frames later or earlier against OpenCV's optical flow (method/flow.py).
-    flow: float = 0.0
-    flow_gap: int = 4
-    flow_resolution: int = 256  # the flow is computed at this side and averaged down to the training one
     trans_until: float = 0.3  # L_trans is applied during this fraction of the main stage ("early")
     vol_until: float = 1.0  # L_vol is applied during warm-up and this fraction of the main stage
     over_points: int = 64  # points sampled inside each primitive for L_over

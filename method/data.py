@@ -24,7 +24,6 @@ class TrainingData:
     times: np.ndarray  # [N]
     motion_range: np.ndarray  # [2, 3]
     pixel_scale: float = 1.0  # training pixels per source pixel (renders of other views use it too)
-    flows: object = None  # method.flow.PairFlows for L_flow, when that loss is on
 
     @classmethod
     def from_sequence(cls, seq, resolution: int, split: str = "train", crop: float = 0.0) -> "TrainingData":

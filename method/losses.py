@@ -110,15 +110,6 @@ def loss_rigid(T_a: torch.Tensor, R_a: torch.Tensor, T_b: torch.Tensor, R_b: tor
     return (w * err).sum() / w.sum().clamp_min(1e-12)
 
 
-def loss_flow(rendered: torch.Tensor, alpha: torch.Tensor, flow: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-    """Ours (not in the paper): L_flow = sum_x v(x) |F(x) - alpha(x) f(x)|_1 / sum_x v(x), with
-    F = sum_k w_k (p_k(t_b) - p_k(t_a)) the Gaussians' composited image motion [H, W, 2], alpha
-    [H, W] the rendered opacity, f [H, W, 2] the optical flow and v [H, W] its validity, all motions
-    in image widths. F is compared with alpha f, not divided by alpha, so edge pixels stay stable."""
-    err = (rendered - alpha[..., None] * flow).abs().sum(-1)
-    return (valid * err).sum() / valid.sum().clamp_min(1.0)
-
-
 def loss_back(dT_forward: torch.Tensor, dT_backward: torch.Tensor) -> torch.Tensor:
     """L_back = mean |dT_forw - dT_backw|: the inverse network must undo the forward offset."""
     return (dT_forward - dT_backward).abs().mean()

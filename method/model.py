@@ -89,24 +89,16 @@ class DPrism(nn.Module):
         return M
 
     def render(self, cam: Camera, t: float, bg: torch.Tensor, refine: bool = False, backend: str = "torch",
-               sigma: float = 1.0, with_mask: bool = True, posed: Posed | None = None, extra=None):
-        """-> dict(rgb [H, W, 3], alpha [H, W], mask [H, W] (soft silhouette), posed, centres).
-        `extra`, a function of the Gaussian centres [N, 3] giving per-Gaussian features [N, C], is
-        composited in the same pass (background 0) -> out["extra"] [H, W, C]."""
+               sigma: float = 1.0, with_mask: bool = True, posed: Posed | None = None):
+        """-> dict(rgb [H, W, 3], alpha [H, W], mask [H, W] (soft silhouette), posed)."""
         posed = posed or self.pose(t)
         faces = self.prims.faces
         centres = self.gaussians.centres(posed.vertices, faces)
         covs = self.gaussians.covariances(centres, refine)
         opac = self.prims.opacity[self.gaussians.primitive]
         colours = self.gaussians.colours(centres, cam.centre)
-        if extra is None:
-            rgb, alpha = render_gaussians(centres, covs, opac, colours, cam, bg, backend)
-            out = {"rgb": rgb, "alpha": alpha, "posed": posed, "centres": centres}
-        else:
-            feats = extra(centres)
-            image, alpha = render_gaussians(centres, covs, opac, torch.cat([colours, feats], -1), cam,
-                                            torch.cat([bg, bg.new_zeros(feats.shape[1])]), backend)
-            out = {"rgb": image[..., :3], "alpha": alpha, "posed": posed, "centres": centres, "extra": image[..., 3:]}
+        rgb, alpha = render_gaussians(centres, covs, opac, colours, cam, bg, backend)
+        out = {"rgb": rgb, "alpha": alpha, "posed": posed, "centres": centres}
         if with_mask:
             K, V = posed.vertices.shape[:2]
             all_faces = (faces[None] + torch.arange(K)[:, None, None] * V).reshape(-1, 3)

@@ -120,18 +120,8 @@ class Trainer:
         cfg, m, d = self.cfg, self.model, self.data
         t = float(d.times[i])
         stage = self.stage()
-        flow = self._flow_target(i) if stage != "warmup" else None
-        extra = None
-        if flow is not None:
-            j = flow[0]
-            cam_i, cam_j = d.cameras[i], d.cameras[j]
-            centres_j = m.gaussians.centres(m.pose(float(d.times[j])).vertices, m.prims.faces)
-
-            def extra(centres_i):  # image motion of each Gaussian from view i to view j, in image widths
-                moved = cam_j.project(cam_j.to_camera(centres_j)) - cam_i.project(cam_i.to_camera(centres_i))
-                return moved / cam_i.width
         out = m.render(d.cameras[i], t, self.bg, refine=stage == "refine", backend=self.backend,
-                       sigma=self.silhouette_sigma(), extra=extra)
+                       sigma=self.silhouette_sigma())
         posed = out["posed"]
         if stage == "main" and out["centres"].requires_grad and hasattr(self.controller, "observe"):
             out["centres"].retain_grad()  # per-Gaussian gradient magnitudes for cloning
@@ -140,8 +130,6 @@ class Trainer:
         L = {"gs": losses.loss_gs(out["rgb"], d.images[i], cfg.loss.ssim),
              "mask": cfg.loss.mask * losses.loss_mask(out["mask"], d.masks[i]),
              "parsi": cfg.loss.parsi * losses.loss_parsi(m.prims.opacity)}
-        if flow is not None:
-            L["flow"] = cfg.loss.flow * losses.loss_flow(out["extra"], out["alpha"], flow[1] / d.cameras[i].width, flow[2])
         if cfg.loss.range > 0:
             L["range"] = cfg.loss.range * losses.loss_range(posed.T, self._box, cfg.loss.range_pad)
         if stage == "warmup" or (stage == "main" and main_progress < cfg.loss.vol_until):
@@ -168,15 +156,6 @@ class Trainer:
                 back = m.inverse_offset((m.prims.T + posed.dT).detach(), t)
                 L["back"] = cfg.loss.back * losses.loss_back(posed.dT.detach(), back)
         return L
-
-    def _flow_target(self, i: int):
-        """(partner frame j, flow [H, W, 2] in training pixels, validity [H, W]) for L_flow, or None."""
-        flows = self.data.flows
-        if self.cfg.loss.flow <= 0 or flows is None:
-            return None
-        g = flows.gaps[int(self.rng.integers(len(flows.gaps)))]
-        j = int(flows.partner[g][i])
-        return None if j < 0 else (j, flows.flow[g][i], flows.valid[g][i])
 
     def time_window(self) -> tuple[float, float]:
         """The times [lo, hi] the current iteration may sample ([0, 1] without a curriculum): a
