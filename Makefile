@@ -25,6 +25,8 @@ $(VENV)/.installed: pyproject.toml
 	  { $(BIN)/python -m dynprim_bench.metrics.lpips --install || echo "warning: LPIPS weights not installed; LPIPS will be left empty"; } || true
 	@# D-Prism's compiled CPU kernels: built once here (cached in ~/.cache/torch_extensions); falls back to PyTorch
 	@$(BIN)/python -c "from method.render import cpu_ext; print('D-Prism compiled CPU kernels:', 'ready' if cpu_ext.available() else 'unavailable (pure-PyTorch fallback)')"
+	@# the harness's compiled EMD solver, the same way (falls back to POT)
+	@$(BIN)/python -c "from dynprim_bench.metrics import emd_auction; print('compiled EMD auction solver:', 'ready' if emd_auction.available() else 'unavailable (POT fallback)')"
 	@touch $@
 
 demo: setup

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 from dynprim_bench.adapters import make_method
-from dynprim_bench.harness import MeshConfig, RenderConfig, TrackingConfig, evaluate
+from dynprim_bench.harness import MeshConfig, RenderConfig, TrackingConfig, evaluate, resolve_emd_solver
 from dynprim_bench.sequence import load_sequence
 from generators.pipeline import BuildConfig, build_sequence
 
@@ -22,7 +22,7 @@ def main() -> None:
     p.add_argument("--method", default="rigid")
     p.add_argument("--frames", type=int, default=200)
     p.add_argument("--data", type=Path, help="an existing sequence folder (default: build one at 64 px)")
-    p.add_argument("--emd-solver", default="pot")
+    p.add_argument("--emd-solver", default="auto", help="auto (auction where it builds, else pot) | auction | pot | lsa")
     p.add_argument("--emd-stride", type=int, default=1)
     args = p.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
@@ -33,6 +33,7 @@ def main() -> None:
         load = time.perf_counter() - start
         method = make_method(args.method)
         method.fit(seq, Path(tmp) / "work")
+        resolve_emd_solver(args.emd_solver)  # builds the compiled solver (once, cached) outside the timing
         start = time.perf_counter()
         res = evaluate(seq, method, ["tracking", "mesh"], TrackingConfig(), MeshConfig(emd_solver=args.emd_solver, emd_stride=args.emd_stride),
                        RenderConfig(lpips=[]), progress=False)
@@ -42,7 +43,9 @@ def main() -> None:
     print(f"load      {load:6.1f} s")
     for stage, sec in res.seconds.items():
         print(f"{stage:9s} {sec:6.1f} s")
-    print(f"total     {total:6.1f} s   (tracking 50k points; CD_d 20k samples; EMD_d 2048 samples, {args.emd_solver}, stride {args.emd_stride})")
+    print(f"total     {total:6.1f} s   (tracking 50k points; CD_d 20k samples; EMD_d 2048 samples, stride {args.emd_stride})")
+    mesh = res.extra["mesh"]
+    print(f"EMD solver: {mesh['emd_solver']}; bound {mesh['emd_bound']:.1e}")
     print({k: round(v, 4) for k, v in res.metrics.items() if v is not None})
 
 

@@ -15,7 +15,7 @@ from joblib import Parallel, delayed
 from tqdm import tqdm
 
 from .adapters import Method, TrackQuery
-from .errors import InconsistentTopologyError, NotApplicable, PredictionError
+from .errors import BenchmarkError, InconsistentTopologyError, NotApplicable, PredictionError
 from .metrics import geometry, image, tracking
 from .metrics.lpips import load_lpips
 from .sequence import Sequence
@@ -34,7 +34,7 @@ class MeshConfig:
     cd_samples: int = 20_000  # samples per mesh for the surface variant
     emd_samples: int = 2048  # M samples per mesh for EMD
     emd_stride: int = 1  # score EMD on every k-th frame
-    emd_solver: str = "pot"  # pot | lsa (both exact, see metrics.geometry)
+    emd_solver: str = "auto"  # auto (auction where it builds, else pot) | auction | pot | lsa (metrics.geometry)
     seed: int = 0
     n_jobs: int = -1  # processes for EMD frames (joblib)
 
@@ -113,14 +113,16 @@ def score_meshes(seq: Sequence, method: Method, cfg: MeshConfig, result: Result,
 
     result.meshes = (verts, faces)
     if cfg.variant not in ("surface", "dgmesh"):
-        raise ValueError(f"unknown CD variant {cfg.variant!r} (surface or dgmesh)")
+        raise BenchmarkError(f"unknown mesh.variant {cfg.variant!r} (surface or dgmesh)")
     stride = max(1, cfg.emd_stride)
-    jobs = (delayed(_frame_distances)(verts[i], faces, seq.gt_vertices[i], seq.gt_faces, cfg, i % stride == 0)
+    solver = resolve_emd_solver(cfg.emd_solver)
+    jobs = (delayed(_frame_distances)(verts[i], faces, seq.gt_vertices[i], seq.gt_faces, cfg, solver, i % stride == 0)
             for i in range(len(seq.times)))
     out = Parallel(n_jobs=cfg.n_jobs)(tqdm(jobs, total=len(seq.times), desc="CD_d/EMD_d", disable=not progress, leave=False))
-    cds = [cd for cd, _ in out]
-    emd_frames = [i for i, (_, emd) in enumerate(out) if emd is not None]
+    cds = [cd for cd, _, _ in out]
+    emd_frames = [i for i, (_, emd, _) in enumerate(out) if emd is not None]
     emds = [out[i][1] for i in emd_frames]
+    bound = max((out[i][2] for i in emd_frames), default=0.0)
     result.metrics["CD_d_1e-3"] = float(np.mean(cds) * 1e3)
     result.metrics["EMD_d"] = float(np.mean(emds))
     result.per_frame["CD_d_1e-3"] = np.array(cds) * 1e3
@@ -129,23 +131,44 @@ def score_meshes(seq: Sequence, method: Method, cfg: MeshConfig, result: Result,
     result.per_frame["EMD_d"] = emd_col
     result.extra["mesh"] = {"variant": cfg.variant, "cd_samples": cfg.cd_samples if cfg.variant == "surface" else "vertices",
                             "emd_samples": cfg.emd_samples, "emd_stride": cfg.emd_stride,
-                            "emd_solver": {"lsa": "scipy.optimize.linear_sum_assignment (exact)",
-                                           "pot": "POT ot.emd network simplex (exact)"}[cfg.emd_solver],
+                            "emd_solver": EMD_SOLVER_NAMES[solver], "emd_bound": bound,
                             "n_vertices": int(verts.shape[1]), "n_faces": int(len(faces))}
 
 
-def _frame_distances(pred_v, pred_f, gt_v, gt_f, cfg: MeshConfig, with_emd: bool) -> tuple[float, float | None]:
-    """CD (and EMD) of one frame; pred and GT are sampled with the same seed, so equal meshes give 0."""
+EMD_SOLVER_NAMES = {"lsa": "scipy.optimize.linear_sum_assignment (exact)",
+                    "pot": "POT ot.emd network simplex (exact)",
+                    "auction": "auction with eps-scaling, compiled C++ (certified: at most emd_bound above the exact EMD)"}
+
+
+def resolve_emd_solver(name: str) -> str:
+    """auto: the compiled auction solver where it builds (built here, once, before the workers
+    start), else POT."""
+    from .metrics import emd_auction
+
+    if name == "auto":
+        return "auction" if emd_auction.available() else "pot"
+    if name == "auction" and not emd_auction.available():
+        raise BenchmarkError("mesh.emd_solver=auction: the compiled solver did not build here (see the note above); "
+                             "use mesh.emd_solver=pot")
+    if name not in geometry.EMD_SOLVERS:
+        raise BenchmarkError(f"unknown mesh.emd_solver {name!r} (auto, {', '.join(geometry.EMD_SOLVERS)})")
+    return name
+
+
+def _frame_distances(pred_v, pred_f, gt_v, gt_f, cfg: MeshConfig, solver: str,
+                     with_emd: bool) -> tuple[float, float | None, float | None]:
+    """CD, EMD and EMD's certified bound of one frame; pred and GT are sampled with the same seed,
+    so equal meshes give 0."""
     if cfg.variant == "dgmesh":
         cd = geometry.chamfer_distance(pred_v, gt_v)
     else:
         cd = geometry.chamfer_distance(geometry.surface_points(pred_v, pred_f, cfg.cd_samples, cfg.seed),
                                        geometry.surface_points(gt_v, gt_f, cfg.cd_samples, cfg.seed))
     if not with_emd:
-        return cd, None
-    emd = geometry.earth_movers_distance(geometry.surface_points(pred_v, pred_f, cfg.emd_samples, cfg.seed),
-                                         geometry.surface_points(gt_v, gt_f, cfg.emd_samples, cfg.seed), cfg.emd_solver)
-    return cd, emd
+        return cd, None, None
+    emd, bound = geometry.earth_movers_distance_bounded(geometry.surface_points(pred_v, pred_f, cfg.emd_samples, cfg.seed),
+                                                        geometry.surface_points(gt_v, gt_f, cfg.emd_samples, cfg.seed), solver)
+    return cd, emd, bound
 
 
 def score_renders(seq: Sequence, method: Method, cfg: RenderConfig, result: Result, progress: bool) -> None:

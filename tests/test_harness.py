@@ -87,6 +87,27 @@ def test_static_and_rigid_calibrate(tiny_door):
     assert "PSNR" not in static.metrics  # render not asked
 
 
+def test_mesh_scores_name_the_emd_solver_and_its_certified_bound(tiny_door):
+    from dynprim_bench.errors import BenchmarkError
+    from dynprim_bench.metrics import emd_auction
+
+    seq = load_sequence(tiny_door)
+    method = make_method("rigid")
+    method.fit(seq, None)
+    runs = {}
+    for solver in (["auction"] if emd_auction.available() else []) + ["pot"]:
+        cfg = MeshConfig(cd_samples=500, emd_samples=256, n_jobs=1, emd_solver=solver)
+        runs[solver] = evaluate(seq, method, ["mesh"], FAST["tracking_cfg"], cfg, FAST["render_cfg"], progress=False)
+    assert runs["pot"].extra["mesh"]["emd_solver"].startswith("POT") and runs["pot"].extra["mesh"]["emd_bound"] == 0.0
+    if "auction" in runs:
+        bound = runs["auction"].extra["mesh"]["emd_bound"]
+        assert runs["auction"].extra["mesh"]["emd_solver"].startswith("auction") and 0.0 <= bound <= 1e-9
+        pot, auction = runs["pot"].per_frame["EMD_d"], runs["auction"].per_frame["EMD_d"]
+        assert (pot[1:] > 0.01).all() and (auction >= pot - 1e-12).all() and (auction <= pot + bound + 1e-12).all()
+    with pytest.raises(BenchmarkError, match="unknown mesh.emd_solver 'simplex'"):
+        evaluate(seq, method, ["mesh"], FAST["tracking_cfg"], MeshConfig(emd_solver="simplex", n_jobs=1), FAST["render_cfg"], progress=False)
+
+
 def test_metrics_a_method_cannot_answer_are_not_applicable(tiny_door):
     res = score(load_sequence(tiny_door), make_method("static"))
     assert res.metrics["PSNR"] is None and "does not render" in res.not_applicable["PSNR"]

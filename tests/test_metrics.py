@@ -53,7 +53,15 @@ def test_chamfer_on_hand_computed_sets():
     assert geometry.chamfer_distance(b, b) == 0.0
 
 
-@pytest.mark.parametrize("solver", ["lsa", "pot"])
+def _auction_built():
+    from dynprim_bench.metrics import emd_auction
+    return emd_auction.available()
+
+
+SOLVERS = ["lsa", "pot", pytest.param("auction", marks=pytest.mark.skipif("not _auction_built()", reason="no compiler"))]
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
 def test_emd_on_hand_computed_sets(solver):
     a = np.array([[0.0, 0, 0], [1.0, 0, 0]])
     b = np.array([[1.0, 1, 0], [0.0, 1, 0]])
@@ -65,7 +73,7 @@ def test_emd_on_hand_computed_sets(solver):
     assert geometry.earth_movers_distance(pts, pts + [0.0, 0.0, 0.01], solver) == pytest.approx(0.01, abs=1e-9)
 
 
-@pytest.mark.parametrize("solver", ["lsa", "pot"])
+@pytest.mark.parametrize("solver", SOLVERS)
 def test_emd_with_shared_points_equals_the_full_assignment(solver):
     import ot
     line = lambda *xs: np.array([[x, 0.0, 0.0] for x in xs])
@@ -86,6 +94,36 @@ def test_emd_solvers_agree():
     rng = np.random.default_rng(2)
     a, b = rng.random((200, 3)), rng.random((200, 3))
     assert geometry.earth_movers_distance(a, b, "lsa") == pytest.approx(geometry.earth_movers_distance(a, b, "pot"), rel=1e-9)
+
+
+@pytest.mark.skipif("not _auction_built()", reason="no compiler")
+@pytest.mark.parametrize("case", ["uniform", "shifted grid", "clusters"])
+def test_auction_emd_is_within_its_certified_bound_of_the_exact_value(case):
+    rng = np.random.default_rng(5)
+    if case == "uniform":
+        a, b = rng.random((300, 3)), rng.random((300, 3))
+    elif case == "shifted grid":  # many equal costs (ties)
+        g = np.stack(np.meshgrid(*[np.arange(7.0)] * 3, indexing="ij"), -1).reshape(-1, 3)
+        a, b = g, g + [0.5, 0.0, 0.0]
+    else:  # far-apart clusters: large and small costs in one problem
+        a = rng.normal(size=(256, 3)) * 0.01 + rng.integers(0, 4, (256, 1)) * 10.0
+        b = rng.normal(size=(256, 3)) * 0.01 + rng.integers(0, 4, (256, 1)) * 10.0
+    exact = geometry.earth_movers_distance(a, b, "pot")
+    value, bound = geometry.earth_movers_distance_bounded(a, b, "auction")
+    assert 0.0 <= bound <= 1e-9
+    assert exact - 1e-12 <= value <= exact + bound + 1e-12
+    if case == "shifted grid":
+        assert value == pytest.approx(0.5, abs=1e-12)  # every point moves by the shift, none can do better
+
+
+@pytest.mark.skipif("not _auction_built()", reason="no compiler")
+def test_auction_assignment_on_a_hand_made_matrix():
+    from dynprim_bench.metrics.emd_auction import auction_assignment
+    cost = np.array([[4.0, 1.0, 3.0], [2.0, 0.0, 5.0], [3.0, 2.0, 2.0]])  # optimum 1 + 2 + 2 = 5 (0->1, 1->0, 2->2)
+    cols, gap = auction_assignment(cost)
+    assert sorted(cols) == [0, 1, 2] and cost[[0, 1, 2], cols].sum() == 5.0 and 0.0 <= gap <= 3e-9
+    cols, gap = auction_assignment(np.ones((4, 4)))  # all ties: any permutation
+    assert sorted(cols) == [0, 1, 2, 3] and 0.0 <= gap <= 4e-9  # at most n x eps_end
 
 
 def test_inconsistent_topology_is_named():

@@ -41,37 +41,51 @@ def shared_points(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return shared_a, shared_b
 
 
+EMD_SOLVERS = ("auction", "pot", "lsa")
+
+
 def earth_movers_distance(a: np.ndarray, b: np.ndarray, solver: str = "pot") -> float:
-    """Exact EMD between two equal-size point sets with uniform weights: the mean Euclidean
-    (unsquared) distance of the optimal one-to-one matching, scene units, lower is better.
+    """EMD between two equal-size point sets with uniform weights: the mean Euclidean (unsquared)
+    distance of the optimal one-to-one matching, scene units, lower is better. See
+    `earth_movers_distance_bounded` for the solvers; a permutation of `a` as `b` gives exactly 0."""
+    return earth_movers_distance_bounded(a, b, solver)[0]
+
+
+def earth_movers_distance_bounded(a: np.ndarray, b: np.ndarray, solver: str = "pot") -> tuple[float, float]:
+    """(EMD, bound): EMD as `earth_movers_distance`, and how far above the exact value it can be.
 
     a, b [M, 3]. With uniform weights and equal sizes the optimal transport plan is a permutation,
-    so the assignment problem is exact: solver "lsa" (scipy's linear_sum_assignment) and "pot"
-    (POT's network simplex `ot.emd`, the harness default) give the same value. Points present in
-    both sets are matched to each other first: with a metric cost, W1 depends only on the
-    difference of the two measures (Kantorovich-Rubinstein), so mass shared by both stays put in
-    an optimal plan and the rest is solved alone, still exactly (samples of a part that a
-    prediction has exactly right coincide, as both meshes are sampled with the same seed). Speed
-    depends on the sets: at M = 2048 POT takes ~0.5 s per frame on separated sets, lsa ~3x that.
-    A permutation of `a` as `b` gives exactly 0.
+    so the assignment problem is exact: "pot" (POT's network simplex `ot.emd`) and "lsa" (scipy's
+    linear_sum_assignment) solve it exactly (bound 0); "auction" (`emd_auction`, compiled C++)
+    returns a matching whose mean distance exceeds the optimum by at most `bound`, certified by
+    duality (~1e-9 scene units), ~3x faster than POT at M = 2048. Points present in both sets are
+    matched to each other first: with a metric cost, W1 depends only on the difference of the two
+    measures (Kantorovich-Rubinstein), so mass shared by both stays put in an optimal plan and the
+    rest is solved alone, still exactly (samples of a part that a prediction has exactly right
+    coincide, as both meshes are sampled with the same seed).
     """
     if a.shape != b.shape:
         raise ValueError(f"EMD needs equal-size sets, got {a.shape} and {b.shape}")
-    if solver not in ("lsa", "pot"):
-        raise ValueError(f"unknown EMD solver {solver!r} (lsa or pot)")
+    if solver not in EMD_SOLVERS:
+        raise ValueError(f"unknown EMD solver {solver!r} ({', '.join(EMD_SOLVERS)})")
     n = len(a)
     shared_a, shared_b = shared_points(a, b)
     a, b = a[~shared_a], b[~shared_b]
     if len(a) == 0:
-        return 0.0
+        return 0.0, 0.0
     cost = cdist(a, b)
     if solver == "lsa":
         rows, cols = linear_sum_assignment(cost)
-        return float(cost[rows, cols].sum() / n)
+        return float(cost[rows, cols].sum() / n), 0.0
+    if solver == "auction":
+        from .emd_auction import auction_assignment
+
+        cols, gap = auction_assignment(cost)
+        return float(cost[np.arange(len(a)), cols].sum() / n), gap / n
     import ot
 
     w = np.full(len(a), 1.0 / len(a))
-    return float(np.sum(ot.emd(w, w, cost) * cost) * len(a) / n)
+    return float(np.sum(ot.emd(w, w, cost) * cost) * len(a) / n), 0.0
 
 
 def surface_points(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int) -> np.ndarray:
