@@ -51,10 +51,6 @@ class LossConfig:
     over_points: int = 64  # points sampled inside each primitive for L_over
     silhouette_sigma: float = 1.0  # soft-silhouette edge width, pixels at the training resolution
     silhouette_sigma_start: float | None = None  # ours: anneal geometrically from this width during the main stage
-    # L_mask's target: "mask", the GT mask (DBW); "matched" (ours, both presets), the GT silhouette
-    # drawn with the soft rasteriser's exp(-d / sigma) edge, so that the true shape is its optimum
-    # (method/data.py; with nvdiffrast's hard edges, as in the paper, the two are the same).
-    mask_target: str = "mask"
 
 
 @dataclass
@@ -120,8 +116,7 @@ def preset(name: str, object_name: str | None = None) -> DPrismConfig:
     low resolution with few Gaussians and iterations (a few minutes per object on 2 cores)."""
     K, n_gs, s_scene = PAPER_OBJECTS.get(object_name or "", PAPER_OBJECTS["dnerf"])
     if name == "paper":
-        return DPrismConfig("paper", ModelConfig(K=K, n_gs=n_gs, s_scene=s_scene), LossConfig(mask_target="matched"),
-                            TrainConfig(), ControlConfig())
+        return DPrismConfig("paper", ModelConfig(K=K, n_gs=n_gs, s_scene=s_scene), LossConfig(), TrainConfig(), ControlConfig())
     if name == "cpu":
         model = ModelConfig(K=K, n_gs=120, s_scene=s_scene, ico_level=1, sh_degree=1, net_width=128)
         # A short schedule needs faster rates; opacities move 10x slower than shapes so that
@@ -130,7 +125,7 @@ def preset(name: str, object_name: str | None = None) -> DPrismConfig:
         train = TrainConfig(resolution=64, crop=1.2, warmup_iters=400, main_iters=1_300, refine_iters=100,
                             lr_primitive=5e-3, lr_opacity_scale=0.1, lr_deform=1e-3, lr_sh=1e-2, lr_gaussian=1e-2,
                             refine_lr_scale=0.1, control_every=250, ckpt_every=250, log_every=25, backend="auto")
-        loss = LossConfig(over_points=32, vol_until=0.0, range=1.0, mask_target="matched")
+        loss = LossConfig(over_points=32, vol_until=0.0, range=1.0)
         # The paper's tau_g = 4e-5 is on 3DGS screen-space gradients at 800 px; the clone rule here
         # sees world-space centre gradients of a 64 px loss, whose median is ~2e-3 on the door:
         # 0.02 lets about one primitive in twenty qualify at a control step (0.005: 18 of 20).

@@ -45,8 +45,6 @@ def with_new_defaults(saved: dict) -> dict:
 class Trainer:
     def __init__(self, cfg: DPrismConfig, data: TrainingData, run_dir: Path, controller=None, progress: bool = True):
         self.cfg, self.data, self.run_dir = cfg, data, Path(run_dir)
-        if cfg.loss.mask_target not in ("mask", "matched"):
-            raise ValueError(f"unknown loss.mask_target {cfg.loss.mask_target!r} (mask or matched)")
         self.run_dir.mkdir(parents=True, exist_ok=True)
         torch.manual_seed(cfg.train.seed)
         self.rng = stage_rng(cfg.train.seed, "dprism_views")
@@ -122,15 +120,15 @@ class Trainer:
         cfg, m, d = self.cfg, self.model, self.data
         t = float(d.times[i])
         stage = self.stage()
-        sigma = self.silhouette_sigma()
-        out = m.render(d.cameras[i], t, self.bg, refine=stage == "refine", backend=self.backend, sigma=sigma)
+        out = m.render(d.cameras[i], t, self.bg, refine=stage == "refine", backend=self.backend,
+                       sigma=self.silhouette_sigma())
         posed = out["posed"]
         if stage == "main" and out["centres"].requires_grad and hasattr(self.controller, "observe"):
             out["centres"].retain_grad()  # per-Gaussian gradient magnitudes for cloning
             self._last_centres = out["centres"]
         main_progress = (self.iteration - cfg.train.warmup_iters) / max(cfg.train.main_iters, 1)
         L = {"gs": losses.loss_gs(out["rgb"], d.images[i], cfg.loss.ssim),
-             "mask": cfg.loss.mask * losses.loss_mask(out["mask"], d.mask_target(i, sigma if cfg.loss.mask_target == "matched" else None)),
+             "mask": cfg.loss.mask * losses.loss_mask(out["mask"], d.masks[i]),
              "parsi": cfg.loss.parsi * losses.loss_parsi(m.prims.opacity)}
         if cfg.loss.range > 0:
             L["range"] = cfg.loss.range * losses.loss_range(posed.T, self._box, cfg.loss.range_pad)

@@ -8,7 +8,7 @@ import trimesh
 from generators.camera_path import intrinsics, look_at
 from method import losses
 from method.config import apply_overrides, preset
-from method.data import TrainingData, crop_boxes, silhouette_distance
+from method.data import TrainingData, crop_boxes
 from method.deformation import DeformNetwork
 from method.gaussians import gaussian_frames
 from method.primitives import icosphere, inside_outside, sphere_angles, superquadric_points, superquadric_volume
@@ -351,44 +351,6 @@ def test_crop_boxes_are_one_square_side_around_each_mask():
     b[0:4, 50:60] = True  # 10 wide, 4 high, at the border
     boxes = crop_boxes([a, b, np.zeros((40, 60), bool)], 1.5)
     assert boxes == [(9 - 8, 15 - 8, 15), (55 - 8, 2 - 8, 15), (30 - 8, 20 - 8, 15)]  # side ceil(1.5 x 10)
-
-
-def test_silhouette_distance_is_measured_at_full_resolution_in_training_pixels():
-    inside = np.zeros((40, 40), bool)
-    inside[10:30, 10:30] = True  # edges at x = 10 and 30 (pixel-edge coordinates)
-    d = silhouette_distance(inside, (0, 0, 40), (10, 10), 0.25)  # 4 source px per training px
-    assert d.shape == (10, 10) and (d >= 0).all()
-    assert (d[3:7, 3:7] == 0).all()  # training centres (source 14 ... 26) inside
-    # training column 1 samples source column round(1.5 * 4 - 0.5) = 6: 4 px from the centre of
-    # column 10, minus half a pixel to the edge, = 3.5 source px = 0.875 training px
-    assert d[5, 1] == pytest.approx(0.875)
-    assert d[5, 0] == pytest.approx((10 - 2 - 0.5) * 0.25)  # column 0 samples source column round(1.5) = 2
-    shifted = silhouette_distance(inside, (20, 0, 40), (10, 10), 0.25)  # the window's right half is off the image
-    assert shifted[5, 0] == 0 and (shifted[:, 5:] > 0).all() and np.isfinite(shifted).all()
-    assert np.isinf(silhouette_distance(np.zeros((8, 8), bool), (0, 0, 8), (4, 4), 0.5)).all()
-
-
-def test_matched_mask_target_makes_the_true_shape_the_optimum_of_the_soft_silhouette():
-    """A square rendered with the soft silhouette is the optimum of the matched target, while
-    against the plain mask the halo costs more than a shape 0.4 px narrower on each side does."""
-    W, src = 32, 8  # training pixels; source pixels per training pixel
-    cam = Camera(torch.eye(4), 40.0, 40.0, 16.0, 16.0, W, W)
-    def square(half):
-        v = torch.tensor([[-half, -half, 4.0], [half, -half, 4.0], [half, half, 4.0], [-half, half, 4.0]])
-        return v, torch.tensor([[0, 1, 2], [0, 2, 3]]), torch.zeros(2, dtype=torch.long)
-    half = 1.0  # projects to 10 x 10 training px: x, y in [6, 26]
-    ys, xs = np.mgrid[0:W * src, 0:W * src]
-    inside = (np.abs((xs + 0.5) / src - 16) < 10) & (np.abs((ys + 0.5) / src - 16) < 10)
-    dist = torch.tensor(silhouette_distance(inside, (0, 0, W * src), (W, W), 1 / src))
-    data = TrainingData(torch.zeros(1, W, W, 3), torch.tensor(inside.reshape(W, src, W, src).mean((1, 3)), dtype=torch.float32)[None],
-                        [cam], np.zeros(1), np.zeros((2, 3)), 1.0, dist[None])
-    assert torch.equal(data.mask_target(0, None), data.masks[0])
-    def loss(half, target):
-        v, f, g = square(half)
-        return float((soft_silhouette(v, f, g, torch.ones(1), cam, 1.0) - target).pow(2).mean())
-    matched = data.mask_target(0, 1.0)
-    assert loss(1.0, matched) < 0.2 * min(loss(0.98, matched), loss(1.02, matched))  # 0.2 px off: 10x the loss
-    assert loss(0.96, data.masks[0]) < loss(1.0, data.masks[0])  # the plain mask prefers the thinner square
 
 
 def test_cropped_training_views_keep_the_object_where_the_camera_projects_it(tiny_door):
