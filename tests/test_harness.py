@@ -187,6 +187,7 @@ def test_cli_end_to_end_and_leaderboard(tiny_door, tmp_path):
     assert proc.returncode == 0, proc.stderr
     record = json.loads((results / "oracle" / "door" / "metrics.json").read_text())
     assert record["metrics"]["EPE"] == 0.0 and record["mesh"]["emd_samples"] == 128
+    assert record["config"]["mesh"]["emd_solver"] == "auto" and record["mesh"]["emd_bound"] == 0.0  # oracle: every sample shared
     assert record["versions"]["numpy"] == np.__version__
     assert (results / "oracle" / "door" / "per_frame.csv").read_text().startswith("frame,time,EPE")
     assert (results / "oracle" / "door" / "per_frame.png").stat().st_size > 1000
