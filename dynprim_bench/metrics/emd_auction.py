@@ -11,14 +11,13 @@ it cannot build, `available()` is False with one line saying why, and the harnes
 """
 from __future__ import annotations
 
-import logging
-import os
 from pathlib import Path
 
 import numpy as np
 import torch
 
-log = logging.getLogger(__name__)
+from ..compiled import build_extension
+
 _module = None
 _failed: str | None = None
 EPS_END = 1e-9  # scene units: the certified bound on the mean matched distance's excess
@@ -26,18 +25,9 @@ EPS_END = 1e-9  # scene units: the certified bound on the mean matched distance'
 
 def load():
     global _module, _failed
-    if _module is not None or _failed is not None:
-        return _module
-    try:
-        from torch.utils.cpp_extension import load as load_ext
-
-        flags = ["-O3", "-march=x86-64-v2"] if os.uname().machine == "x86_64" else ["-O3"]
-        _module = load_ext("dynprim_emd_auction", [str(Path(__file__).with_name("csrc") / "auction.cpp")],
-                           extra_cflags=flags, verbose=False)
-    except Exception as exc:  # compiler, ninja or headers missing
-        _failed = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
-        log.warning("compiled EMD auction solver unavailable (%s); EMD uses POT", _failed)
-        print(f"note: compiled EMD auction solver unavailable ({_failed}); EMD uses POT")
+    if _module is None and _failed is None:
+        _module, _failed = build_extension("dynprim_emd_auction", Path(__file__).with_name("csrc") / "auction.cpp",
+                                           "compiled EMD auction solver", "EMD uses POT")
     return _module
 
 

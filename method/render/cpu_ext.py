@@ -6,36 +6,25 @@ is False, one line says why, and the renderers use the pure-PyTorch path.
 """
 from __future__ import annotations
 
-import logging
-import os
 from pathlib import Path
 
 import torch
+
+from dynprim_bench.compiled import build_extension
 
 from .camera import Camera
 from .silhouette_torch import CUTOFF, _project_faces, face_tile_lists
 from .splat_torch import Projected, tile_lists
 
-log = logging.getLogger(__name__)
 _module = None
 _failed: str | None = None
 
 
 def load():
     global _module, _failed
-    if _module is not None or _failed is not None:
-        return _module
-    try:
-        from torch.utils.cpp_extension import load as load_ext
-
-        src = Path(__file__).with_name("csrc") / "cpu_kernels.cpp"
-        _module = load_ext("dprism_cpu_kernels", [str(src)], extra_cflags=["-O3", "-fopenmp", "-march=x86-64-v2"]
-                           if os.uname().machine == "x86_64" else ["-O3", "-fopenmp"],
-                           extra_ldflags=["-fopenmp"], verbose=False)
-    except Exception as exc:  # compiler, ninja or headers missing
-        _failed = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
-        log.warning("D-Prism compiled CPU kernels unavailable (%s); using the pure-PyTorch renderers", _failed)
-        print(f"note: D-Prism compiled CPU kernels unavailable ({_failed}); using the pure-PyTorch renderers")
+    if _module is None and _failed is None:
+        _module, _failed = build_extension("dprism_cpu_kernels", Path(__file__).with_name("csrc") / "cpu_kernels.cpp",
+                                           "D-Prism compiled CPU kernels", "using the pure-PyTorch renderers", openmp=True)
     return _module
 
 
