@@ -160,3 +160,14 @@ def test_lpips_identical_zero_and_grows_with_noise(backbone):
     large = np.clip(img + 0.2 * rng.standard_normal(img.shape), 0, 1)
     assert model(img, img) == 0.0
     assert 0 < model(img, small) < model(img, large)
+
+
+def test_a_compiled_part_that_does_not_build_is_named_and_left_to_the_fallback(tmp_path, monkeypatch, capsys):
+    from dynprim_bench.compiled import build_extension
+
+    monkeypatch.setenv("TORCH_EXTENSIONS_DIR", str(tmp_path / "ext"))
+    source = tmp_path / "broken.cpp"
+    source.write_text("int broken = ;\n")
+    module, reason = build_extension("dynprim_broken_test", source, "test part", "using the fallback")
+    assert module is None and reason
+    assert "note: test part unavailable (" in capsys.readouterr().out
