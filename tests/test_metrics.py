@@ -96,6 +96,14 @@ def test_emd_solvers_agree():
     assert geometry.earth_movers_distance(a, b, "lsa") == pytest.approx(geometry.earth_movers_distance(a, b, "pot"), rel=1e-9)
 
 
+def test_pot_emd_that_stops_short_of_the_optimum_is_an_error_not_a_number(monkeypatch):
+    rng = np.random.default_rng(4)
+    a, b = rng.random((200, 3)), rng.random((200, 3))
+    monkeypatch.setattr(geometry, "POT_MAX_ITERATIONS", 10)
+    with pytest.warns(UserWarning), pytest.raises(RuntimeError, match="did not reach the optimum on 200 points"):
+        geometry.earth_movers_distance(a, b, "pot")
+
+
 @pytest.mark.skipif("not _auction_built()", reason="no compiler")
 @pytest.mark.parametrize("case", ["uniform", "shifted grid", "clusters"])
 def test_auction_emd_is_within_its_certified_bound_of_the_exact_value(case):

@@ -42,6 +42,10 @@ def shared_points(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 
 EMD_SOLVERS = ("auction", "pot", "lsa")
+# POT's default cap (1e5 simplex iterations) stops short of the optimum from M ~ 4096 samples on
+# (mesh sets: 0.1747 instead of 0.1742 at 4096, 0.1767 instead of 0.1709 at 8192); the cap here
+# only guards against a runaway solve, and a solve that still stops short is an error.
+POT_MAX_ITERATIONS = 10 ** 9
 
 
 def earth_movers_distance(a: np.ndarray, b: np.ndarray, solver: str = "pot") -> float:
@@ -85,7 +89,10 @@ def earth_movers_distance_bounded(a: np.ndarray, b: np.ndarray, solver: str = "p
     import ot
 
     w = np.full(len(a), 1.0 / len(a))
-    return float(np.sum(ot.emd(w, w, cost) * cost) * len(a) / n), 0.0
+    plan, log = ot.emd(w, w, cost, numItermax=POT_MAX_ITERATIONS, log=True)
+    if log["result_code"] != 1:
+        raise RuntimeError(f"POT's network simplex did not reach the optimum on {len(a)} points: {log['warning']}")
+    return float(np.sum(plan * cost) * len(a) / n), 0.0
 
 
 def surface_points(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int) -> np.ndarray:
