@@ -59,8 +59,9 @@ def earth_movers_distance_bounded(a: np.ndarray, b: np.ndarray, solver: str = "p
     """(EMD, bound): EMD as `earth_movers_distance`, and how far above the exact value it can be.
 
     a, b [M, 3]. With uniform weights and equal sizes the optimal transport plan is a permutation,
-    so the assignment problem is exact: "pot" (POT's network simplex `ot.emd`) and "lsa" (scipy's
-    linear_sum_assignment) solve it exactly (bound 0); "auction" (`emd_auction`, compiled C++)
+    so the assignment problem is exact: "pot" (POT's network simplex `ot.emd`, run to the optimum or
+    a RuntimeError, see POT_MAX_ITERATIONS) and "lsa" (scipy's linear_sum_assignment) solve it
+    exactly (bound 0); "auction" (`emd_auction`, compiled C++)
     returns a matching whose mean distance exceeds the optimum by at most `bound`, certified by
     duality (~1e-9 scene units), ~3x faster than POT at M = 2048. Points present in both sets are
     matched to each other first: with a metric cost, W1 depends only on the difference of the two
