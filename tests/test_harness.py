@@ -108,6 +108,17 @@ def test_mesh_scores_name_the_emd_solver_and_its_certified_bound(tiny_door):
         evaluate(seq, method, ["mesh"], FAST["tracking_cfg"], MeshConfig(emd_solver="simplex", n_jobs=1), FAST["render_cfg"], progress=False)
 
 
+def test_auto_emd_solver_falls_back_to_pot_where_the_auction_does_not_build(monkeypatch):
+    from dynprim_bench import harness
+    from dynprim_bench.errors import BenchmarkError
+    from dynprim_bench.metrics import emd_auction
+
+    monkeypatch.setattr(emd_auction, "available", lambda: False)
+    assert harness.resolve_emd_solver("auto") == "pot" and harness.resolve_emd_solver("lsa") == "lsa"
+    with pytest.raises(BenchmarkError, match="mesh.emd_solver=auction: the compiled solver did not build"):
+        harness.resolve_emd_solver("auction")
+
+
 def test_metrics_a_method_cannot_answer_are_not_applicable(tiny_door):
     res = score(load_sequence(tiny_door), make_method("static"))
     assert res.metrics["PSNR"] is None and "does not render" in res.not_applicable["PSNR"]

@@ -49,6 +49,6 @@ def auction_assignment(cost: np.ndarray, eps_end: float = EPS_END) -> tuple[np.n
     if scale <= 0:  # every cost 0 (or no rows): any assignment is optimal
         return np.arange(len(C)), 0.0
     prices = torch.zeros(len(C), dtype=torch.float64)
-    assignment, _ = module.auction_assign(C, prices, max(scale / 4, eps_end), eps_end, 6.0)
+    assignment = module.auction_assign(C, prices, max(scale / 4, eps_end), eps_end, 6.0)
     gap = max(float(module.assignment_gap(C, prices, assignment)), 0.0)
     return assignment.numpy(), gap

@@ -13,11 +13,10 @@
 #include <vector>
 
 namespace {
-// one Gauss-Seidel auction phase at fixed eps; returns the number of bids
-int64_t auction_phase(const double* C, int64_t n, double* p, int64_t* row_of, int64_t* col_of, double eps) {
+// one Gauss-Seidel auction phase at fixed eps
+void auction_phase(const double* C, int64_t n, double* p, int64_t* row_of, int64_t* col_of, double eps) {
   std::vector<int64_t> free_rows(n);
   for (int64_t i = 0; i < n; ++i) { free_rows[i] = n - 1 - i; col_of[i] = -1; row_of[i] = -1; }
-  int64_t bids = 0;
   while (!free_rows.empty()) {
     const int64_t i = free_rows.back();
     free_rows.pop_back();
@@ -37,14 +36,12 @@ int64_t auction_phase(const double* C, int64_t n, double* p, int64_t* row_of, in
     row_of[j1] = i;
     col_of[i] = j1;
     if (prev >= 0) { col_of[prev] = -1; free_rows.push_back(prev); }
-    ++bids;
   }
-  return bids;
 }
 }  // namespace
 
-// cost [n, n] float64, prices [n] float64 (updated in place) -> {assignment [n] (row -> column), bids [1]}
-std::vector<torch::Tensor> auction_assign(torch::Tensor cost, torch::Tensor prices, double eps_start, double eps_end,
+// cost [n, n] float64, prices [n] float64 (updated in place) -> assignment [n] (row -> column)
+torch::Tensor auction_assign(torch::Tensor cost, torch::Tensor prices, double eps_start, double eps_end,
                                           double factor) {
   TORCH_CHECK(cost.dim() == 2 && cost.size(0) == cost.size(1) && cost.scalar_type() == torch::kFloat64 &&
               cost.is_contiguous(), "cost must be a contiguous square float64 matrix");
@@ -57,12 +54,11 @@ std::vector<torch::Tensor> auction_assign(torch::Tensor cost, torch::Tensor pric
   const double* C = cost.data_ptr<double>();
   double* p = prices.data_ptr<double>();
   int64_t* col_of = assignment.data_ptr<int64_t>();
-  int64_t bids = 0;
   for (double eps = eps_start;; eps = std::max(eps / factor, eps_end)) {
-    bids += auction_phase(C, n, p, row_of.data(), col_of, eps);
+    auction_phase(C, n, p, row_of.data(), col_of, eps);
     if (eps <= eps_end) break;
   }
-  return {assignment, torch::tensor({bids})};
+  return assignment;
 }
 
 // sum_i C[i, a(i)] - (sum_i min_j (C[i, j] + p[j]) - sum_j p[j]) >= the assignment's excess over the optimum
