@@ -5,11 +5,13 @@ optionally continue image-only training from there and score again.
 
     python benchmarks/dprism_motion_ceiling.py --data data/door --run runs/dprism/door [--continue-iters 600]
 
-The run must have been made with the default configuration (the one `method=dprism` uses).
+The run must have been made with the default configuration (the one `method=dprism` uses), or
+with the D-Prism options given as JSON: `--options '{"model": {"gs_neighbours": "shape"}}'`.
 """
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 import numpy as np
@@ -73,9 +75,10 @@ def main() -> None:
     p.add_argument("--ref-time", type=float, default=0.5, help="frame whose primitive-to-part assignment is used")
     p.add_argument("--steps", type=int, default=2000)
     p.add_argument("--continue-iters", type=int, default=0, help="image-only main-stage iterations afterwards")
+    p.add_argument("--options", type=json.loads, default={}, help="D-Prism options the run was made with (JSON)")
     args = p.parse_args()
     seq = load_sequence(args.data)
-    method = make_method("dprism", progress=False, seed=0)
+    method = make_method("dprism", progress=False, seed=0, **args.options)
     method.fit(seq, args.run)  # loads the finished run
     report("trained", seq, method)
     model = method.trainer.model

@@ -1,6 +1,7 @@
 """D-Prism training-step speed with each CPU render backend (warm-up and main-stage steps).
 
     python benchmarks/train_step.py [--data data/door]      # builds a 200-frame door at 200 px if absent
+    python benchmarks/train_step.py --data data/door --preset paper --backends cpp   # the paper's schedule
 """
 from __future__ import annotations
 
@@ -19,13 +20,16 @@ from method.train import Trainer
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--data", type=Path)
+    p.add_argument("--preset", default="cpu", choices=["cpu", "paper"])
+    p.add_argument("--backends", nargs="+", default=["cpp", "torch"])
+    p.add_argument("--steps", type=int, default=0, help="timed steps per stage (default: 10 compiled, 4 PyTorch)")
     args = p.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         root = args.data if args.data and args.data.is_dir() else build_sequence(
             Path(tmp) / "door", BuildConfig(frames=200, resolution=200, test_views=2), object_name="door", progress=False)
         seq = load_sequence(root)
-        for backend in ("cpp", "torch"):
-            cfg = apply_overrides(preset("cpu", "door"), {"train": {"backend": backend}})
+        for backend in args.backends:
+            cfg = apply_overrides(preset(args.preset, "door"), {"train": {"backend": backend}})
             tr = Trainer(cfg, TrainingData.from_sequence(seq, cfg.train.resolution, crop=cfg.train.crop), Path(tmp) / backend, progress=False)
             if tr.backend != backend:
                 print(f"{backend}: unavailable")
@@ -34,13 +38,13 @@ def main() -> None:
             for start in (0, cfg.train.warmup_iters):
                 tr.iteration, tr._stage = start, None
                 tr.step()
-                n = 10 if backend == "cpp" else 4
+                n = args.steps or (10 if backend == "cpp" else 4)
                 t0 = time.perf_counter()
                 for _ in range(n):
                     tr.step()
                 rates.append((time.perf_counter() - t0) / n)
             total = rates[0] * cfg.train.warmup_iters + rates[1] * (tr.total - cfg.train.warmup_iters)
-            print(f"{backend:6s} warm-up {rates[0]:.3f} s/it  main {rates[1]:.3f} s/it  -> the {tr.total}-iteration cpu preset ~ {total:.0f} s")
+            print(f"{backend:6s} warm-up {rates[0]:.3f} s/it  main {rates[1]:.3f} s/it  -> the {tr.total}-iteration {args.preset} preset ~ {total:.0f} s ({total / 3600:.1f} h)")
 
 
 if __name__ == "__main__":

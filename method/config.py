@@ -27,6 +27,12 @@ class ModelConfig:
     k_pos: int = 10
     k_time: int = 6
     rotation: str = "add"  # "add": the paper's R + dR; "left" (ours): rot(I + dR) rot(R), see DPrism.posed_rotation
+    # Where each Gaussian's "three nearest fixed centres" (its frame and dmax) are found: "shape",
+    # on the current superquadrics, again every gs_neighbours_every iterations (both presets; see
+    # BoundGaussians.refresh_neighbours), or "sphere", once on the unit icosphere (the earlier
+    # behaviour, the default here so that runs made before the option existed still load).
+    gs_neighbours: str = "sphere"
+    gs_neighbours_every: int = 10
 
 
 @dataclass
@@ -116,9 +122,10 @@ def preset(name: str, object_name: str | None = None) -> DPrismConfig:
     low resolution with few Gaussians and iterations (a few minutes per object on 2 cores)."""
     K, n_gs, s_scene = PAPER_OBJECTS.get(object_name or "", PAPER_OBJECTS["dnerf"])
     if name == "paper":
-        return DPrismConfig("paper", ModelConfig(K=K, n_gs=n_gs, s_scene=s_scene), LossConfig(), TrainConfig(), ControlConfig())
+        return DPrismConfig("paper", ModelConfig(K=K, n_gs=n_gs, s_scene=s_scene, gs_neighbours="shape"), LossConfig(),
+                            TrainConfig(), ControlConfig())
     if name == "cpu":
-        model = ModelConfig(K=K, n_gs=120, s_scene=s_scene, ico_level=1, sh_degree=1, net_width=128)
+        model = ModelConfig(K=K, n_gs=120, s_scene=s_scene, ico_level=1, sh_degree=1, net_width=128, gs_neighbours="shape")
         # A short schedule needs faster rates; opacities move 10x slower than shapes so that
         # primitives settle before the mask and parsimony losses fade them, and L_vol acts only
         # during the warm-up ("early in optimisation").

@@ -13,7 +13,6 @@ import numpy as np
 import torch
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 from .config import ControlConfig
 from .primitives import inside_outside, sphere_angles, superquadric_points
@@ -256,7 +255,7 @@ def remap(trainer, source: list[int], fresh: list[bool]) -> None:
         g.log_scale_offset.data = _take(g.log_scale_offset.data, g_rows)
         quat_fill = torch.tensor([[1.0, 0, 0, 0]]).repeat(len(g_rows), 1)
         g.quat_offset.data = _take(g.quat_offset.data, g_rows, quat_fill)
-        g.neighbours = _neighbours(g, p)
+        g.neighbours = _neighbours(g, p, model.cfg.gs_neighbours == "shape")
     if not model.cfg.deform:
         model.frame_dT.data = model.frame_dT.data[:, src].clone()
         model.frame_dR.data = model.frame_dR.data[:, src].clone()
@@ -264,18 +263,7 @@ def remap(trainer, source: list[int], fresh: list[bool]) -> None:
     trainer.rebuild_optimizer_state(old_state, prim_rows, g_rows, src)
 
 
-def _neighbours(g, p) -> torch.Tensor:
-    """Three nearest fixed centres on the same primitive (on the unit icosphere), global indices."""
-    bary = torch.softmax(g.bary_logits.data, -1).numpy()
-    tri = p.ico_vertices[p.faces[g.face]].numpy()
-    pts = np.einsum("nk,nkd->nd", bary, tri)
-    prim = g.primitive.numpy()
-    out = np.zeros((len(prim), 3), dtype=np.int64)
-    for k in np.unique(prim):
-        sel = np.nonzero(prim == k)[0]
-        kk = min(4, len(sel))
-        _, idx = cKDTree(pts[sel]).query(pts[sel], k=kk)
-        idx = np.atleast_2d(idx)
-        idx = np.pad(idx, ((0, 0), (0, 4 - kk)), mode="edge") if kk < 4 else idx
-        out[sel] = sel[idx[:, 1:]]
-    return torch.tensor(out)
+def _neighbours(g, p, on_shape: bool) -> torch.Tensor:
+    """Three nearest fixed centres on the same primitive, global indices: on the current shapes,
+    or on the unit icosphere."""
+    return g.neighbours_on(p.local_vertices().detach(), p.faces) if on_shape else g.sphere_neighbours(p.ico_vertices, p.faces)

@@ -59,6 +59,20 @@ def gaussian_frames(centres: torch.Tensor, neighbours: torch.Tensor) -> tuple[to
     return torch.stack([r1, r2, r3], -1), dmax
 
 
+def nearest_centres(points: np.ndarray, primitive: np.ndarray) -> torch.Tensor:
+    """Indices [N, 3] of each point's three nearest other points on the same primitive.
+    points [N, 3]; primitive [N] the host primitive of each point."""
+    out = np.zeros((len(primitive), 3), dtype=np.int64)
+    for k in np.unique(primitive):
+        sel = np.nonzero(primitive == k)[0]
+        kk = min(4, len(sel))
+        _, idx = cKDTree(points[sel]).query(points[sel], k=kk)
+        idx = np.atleast_2d(idx).reshape(len(sel), kk)
+        idx = np.pad(idx, ((0, 0), (0, 4 - kk)), mode="edge") if kk < 4 else idx
+        out[sel] = sel[idx[:, 1:]]
+    return torch.tensor(out)
+
+
 class BoundGaussians(nn.Module):
     def __init__(self, faces: torch.Tensor, n_per_primitive: int, K: int, sh_degree: int,
                  rng: np.random.Generator, ico_vertices: torch.Tensor):
@@ -71,16 +85,10 @@ class BoundGaussians(nn.Module):
         self.register_buffer("primitive", torch.tensor(prim, dtype=torch.int64))
         self.register_buffer("face", torch.tensor(face, dtype=torch.int64))
         self.bary_logits = nn.Parameter(torch.tensor(np.log(bary), dtype=torch.float32))
-        # neighbours: 3 nearest fixed centres on the same primitive, from the unit icosphere
-        tri = ico_vertices[faces[face]].numpy()  # [N, 3, 3]
-        pts = np.einsum("nk,nkd->nd", bary, tri)
-        neigh = np.zeros((len(prim), 3), dtype=np.int64)
-        for k in range(K):
-            sel = np.nonzero(prim == k)[0]
-            _, idx = cKDTree(pts[sel]).query(pts[sel], k=min(4, len(sel)))
-            idx = idx[:, 1:] if idx.shape[1] == 4 else np.pad(idx, ((0, 0), (0, 4 - idx.shape[1])), mode="edge")[:, 1:]
-            neigh[sel] = sel[idx]
-        self.register_buffer("neighbours", torch.tensor(neigh))
+        # neighbours: 3 nearest fixed centres on the same primitive, here on the unit icosphere
+        # (refresh_neighbours finds them again on the primitives' current shapes)
+        pts = np.einsum("nk,nkd->nd", bary, ico_vertices[faces[face]].numpy())
+        self.register_buffer("neighbours", nearest_centres(pts, prim))
         n_sh = (sh_degree + 1) ** 2
         sh = torch.zeros(len(prim), n_sh, 3)
         sh[:, 0] = torch.tensor(rng.uniform(-0.5, 0.5, size=(len(prim), 3)), dtype=torch.float32)
@@ -91,6 +99,24 @@ class BoundGaussians(nn.Module):
 
     def __len__(self) -> int:
         return self.primitive.shape[0]
+
+    @torch.no_grad()
+    def neighbours_on(self, prim_vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+        """The three nearest fixed centres [N, 3] of each Gaussian on meshes prim_vertices [K, V, 3]."""
+        return nearest_centres(self.centres(prim_vertices, faces).numpy(), self.primitive.numpy())
+
+    @torch.no_grad()
+    def sphere_neighbours(self, ico_vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+        """The three nearest fixed centres [N, 3] on the unit icosphere."""
+        bary = torch.softmax(self.bary_logits, -1).numpy()
+        return nearest_centres(np.einsum("nk,nkd->nd", bary, ico_vertices[faces[self.face]].numpy()), self.primitive.numpy())
+
+    def refresh_neighbours(self, prim_vertices: torch.Tensor, faces: torch.Tensor) -> None:
+        """Find the neighbours again on the current shapes (prim_vertices [K, V, 3], any rigid pose).
+        Sphere neighbours go bad as a primitive turns box-like: the superquadric mapping stretches
+        the icosphere's polar and equatorial bands over the flat sides, and three sphere neighbours
+        end up far apart or collinear, which gives huge or edge-on discs."""
+        self.neighbours = self.neighbours_on(prim_vertices, faces)
 
     def centres(self, prim_vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
         """Gaussian centres [N, 3] on the posed primitive meshes prim_vertices [K, V, 3]."""

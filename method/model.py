@@ -32,6 +32,8 @@ class DPrism(nn.Module):
         self.cfg = replace(cfg)  # a copy: adaptive control updates K here, not in the run configuration
         if cfg.rotation not in ("add", "left"):
             raise ValueError(f"unknown D-Prism model.rotation {cfg.rotation!r} (add or left)")
+        if cfg.gs_neighbours not in ("sphere", "shape"):
+            raise ValueError(f"unknown D-Prism model.gs_neighbours {cfg.gs_neighbours!r} (sphere or shape)")
         self.prims = Primitives.random_init(cfg.K, motion_range, cfg.s_scene, rng, cfg.ico_level)
         self.gaussians = BoundGaussians(self.prims.faces, cfg.n_gs, cfg.K, cfg.sh_degree, rng, self.prims.ico_vertices)
         self.deform = DeformNetwork(cfg.net_depth, cfg.net_width, cfg.k_pos, cfg.k_time)

@@ -198,6 +198,9 @@ class Trainer:
     def step(self) -> dict[str, float]:
         if self._stage != self.stage():
             self.build_optimizer()
+        m = self.model
+        if m.cfg.gs_neighbours == "shape" and self.iteration % max(m.cfg.gs_neighbours_every, 1) == 0:
+            m.gaussians.refresh_neighbours(m.prims.local_vertices().detach(), m.prims.faces)
         i = self.sample_frame()
         L = self.losses(i)
         total = sum(L.values())

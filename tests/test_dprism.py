@@ -10,7 +10,7 @@ from method import losses
 from method.config import apply_overrides, preset
 from method.data import TrainingData, crop_boxes
 from method.deformation import DeformNetwork
-from method.gaussians import gaussian_frames
+from method.gaussians import BoundGaussians, gaussian_frames
 from method.primitives import icosphere, inside_outside, sphere_angles, superquadric_points, superquadric_volume
 from method.render import cpu_ext
 from method.render.camera import Camera
@@ -77,6 +77,37 @@ def test_gaussian_frames_orthonormal_with_r1_along_normal():
     np.testing.assert_allclose((frames[:, :, 0] @ normal).abs().numpy(), 1.0, atol=1e-4)
     expected = np.linalg.norm(centres.numpy()[idx[:, 1:]] - centres.numpy()[:, None], axis=-1).max(1)
     np.testing.assert_allclose(dmax.numpy(), expected, rtol=1e-5)
+
+
+def test_gaussian_neighbours_found_again_on_a_box_like_primitive():
+    """On the unit icosphere the three nearest centres are close; once the primitive turns into a
+    flat box the sphere's neighbours are stretched apart, and refresh_neighbours takes the nearest
+    ones on the current shape (checked against brute force) with much smaller discs."""
+    verts, faces = icosphere(1)
+    g = BoundGaussians(faces, 200, 2, 0, np.random.default_rng(0), verts)
+    eta, omega = sphere_angles(verts)
+    shaped = superquadric_points(eta, omega, torch.tensor([[0.1, 0.1], [1.0, 1.0]]),
+                                 torch.tensor([[1.0, 0.5, 0.05], [0.3, 0.3, 0.3]]))  # a slab and a sphere
+    centres = g.centres(shaped, faces).detach()
+    _, dmax_sphere = gaussian_frames(centres, g.neighbours)
+    g.refresh_neighbours(shaped, faces)
+    _, dmax_shape = gaussian_frames(centres, g.neighbours)
+    c = centres.numpy()
+    for k in range(2):
+        sel = np.nonzero(g.primitive.numpy() == k)[0]
+        d = np.linalg.norm(c[sel, None] - c[None, sel], axis=-1) + np.eye(len(sel)) * 1e9
+        brute = np.sort(d, 1)[:, :3]
+        got = np.sort(np.linalg.norm(c[g.neighbours.numpy()[sel]] - c[sel, None], axis=-1), 1)
+        np.testing.assert_allclose(got, brute, rtol=1e-5, atol=1e-7)
+        assert set(g.neighbours.numpy()[sel].ravel()) <= set(sel)  # neighbours stay on their primitive
+    slab = g.primitive == 0
+    assert float(dmax_shape[slab].max()) < 0.5 * float(dmax_sphere[slab].max())
+    # a pose does not change them (distances are rigid-invariant)
+    R = torch.tensor(trimesh.transformations.random_rotation_matrix(np.random.default_rng(2).random(3))[:3, :3],
+                     dtype=torch.float32)
+    before = g.neighbours.clone()
+    g.refresh_neighbours(shaped @ R.T + torch.tensor([0.3, -1.0, 2.0]), faces)
+    assert torch.equal(g.neighbours, before)
 
 
 def test_zero_dT_head_leaves_primitives_in_place(tiny_door):
