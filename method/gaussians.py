@@ -103,13 +103,15 @@ class BoundGaussians(nn.Module):
     @torch.no_grad()
     def neighbours_on(self, prim_vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
         """The three nearest fixed centres [N, 3] of each Gaussian on meshes prim_vertices [K, V, 3]."""
-        return nearest_centres(self.centres(prim_vertices, faces).numpy(), self.primitive.numpy())
+        pts = self.centres(prim_vertices, faces).cpu().numpy()
+        return nearest_centres(pts, self.primitive.cpu().numpy()).to(self.primitive.device)
 
     @torch.no_grad()
     def sphere_neighbours(self, ico_vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
         """The three nearest fixed centres [N, 3] on the unit icosphere."""
-        bary = torch.softmax(self.bary_logits, -1).numpy()
-        return nearest_centres(np.einsum("nk,nkd->nd", bary, ico_vertices[faces[self.face]].numpy()), self.primitive.numpy())
+        bary = torch.softmax(self.bary_logits, -1).cpu().numpy()
+        pts = np.einsum("nk,nkd->nd", bary, ico_vertices[faces[self.face]].cpu().numpy())
+        return nearest_centres(pts, self.primitive.cpu().numpy()).to(self.primitive.device)
 
     def refresh_neighbours(self, prim_vertices: torch.Tensor, faces: torch.Tensor) -> None:
         """Find the neighbours again on the current shapes (prim_vertices [K, V, 3], any rigid pose).
