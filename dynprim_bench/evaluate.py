@@ -2,12 +2,16 @@
 
     python -m dynprim_bench.evaluate method=rigid object=door
     python -m dynprim_bench.evaluate method=dprism object=all metrics=[tracking,mesh]
+    python -m dynprim_bench.evaluate method=rigid object=door camera_path=orbit   # data/door-orbit
     python -m dynprim_bench.evaluate -m method=static,rigid object=door,pliers   # joblib multirun
 
-Writes results/<method>/<object>/{metrics.json, per_frame.csv, per_frame.png}.
+Writes results/<method>/<sequence>/{metrics.json, per_frame.csv, per_frame.png}, <sequence> being
+the folder name (`door`, `door-orbit`). A result made from another dataset (meta.json fingerprint)
+is not overwritten unless overwrite=true.
 """
 from __future__ import annotations
 
+import json
 import platform
 import sys
 import time
@@ -20,14 +24,13 @@ import numpy as np
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 
-from . import SCHEMA_VERSION, __version__, plan_view
+from . import __version__, plan_view
 from .adapters import available_methods, make_method, method_class
 from .errors import BenchmarkError, UnknownMethodError
 from .harness import MeshConfig, RenderConfig, TrackingConfig, evaluate
 from .io import save_figure, write_csv, write_json
-from .sequence import load_sequence
-
-OBJECTS = ("rubiks_cube", "treasure_box", "door", "pliers", "folding_chair", "sunglasses")
+from .names import DEFAULT_REGIME, METRIC_GROUPS, OBJECTS, REGIMES, SCHEMA_VERSION, sequence_name, suggest
+from .sequence import dataset_fingerprint, load_sequence
 
 
 @dataclass
@@ -38,11 +41,13 @@ class EvaluateConfig:
         {"override hydra/job_logging": "disabled"}, {"override hydra/hydra_logging": "disabled"}])
     method: Any = MISSING  # chosen from the method group: method=<name> [method.<option>=...]
     object: str = "door"  # an object name, a folder name under data_dir, or "all"
+    camera_path: str = DEFAULT_REGIME  # the regime an object name resolves to: hemisphere | orbit | all
     data_dir: str = "data"
     results_dir: str = "results"
     work_dir: str = "runs"  # methods keep checkpoints / caches in <work_dir>/<method>/<object>
     metrics: list = field(default_factory=lambda: ["tracking", "mesh", "render"])
     seed: int = 0  # the sampling seed of every metric (and the method's, unless it sets its own)
+    overwrite: bool = False  # replace a result that was scored on a different dataset
     progress: bool = True
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     mesh: MeshConfig = field(default_factory=MeshConfig)
@@ -52,24 +57,34 @@ class EvaluateConfig:
         "sweep": {"dir": "outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}", "subdir": "${hydra.job.num}"}})
 
 
-def _register_configs() -> None:
+def _register_configs(chosen: set[str]) -> None:
+    """Store the evaluate config and one `method` group option per method. Only the chosen
+    methods' classes are imported (for their option defaults); the others get a name-only node,
+    so `method=static` imports no model code."""
     cs = ConfigStore.instance()
     cs.store(name="evaluate", node=EvaluateConfig)
     for name in available_methods():
-        try:
-            defaults = dict(getattr(method_class(name), "default_options", {}))
-        except BenchmarkError:
-            defaults = {}
+        defaults = {}
+        if name in chosen:
+            try:
+                defaults = dict(getattr(method_class(name), "default_options", {}))
+            except BenchmarkError:
+                pass
         cs.store(group="method", name=name, node={"name": name, **defaults})
 
 
-def _check_methods_in_argv(argv: list[str]) -> None:
+def _methods_in_argv(argv: list[str]) -> set[str]:
+    """The method names on the command line (the config's default, oracle, when none); unknown
+    names raise UnknownMethodError with suggestions."""
     known = set(available_methods())
+    chosen = set()
     for arg in argv:
         if arg.startswith("method="):
             for name in arg.split("=", 1)[1].split(","):
                 if name not in known:
                     make_method(name)  # raises UnknownMethodError with suggestions
+                chosen.add(name)
+    return chosen or {"oracle"}
 
 
 def versions() -> dict:
@@ -86,14 +101,50 @@ def versions() -> dict:
     return out
 
 
-def resolve_objects(data_dir: Path, obj: str) -> list[str]:
+def resolve_sequences(data_dir: Path, obj: str, camera_path: str = DEFAULT_REGIME) -> list[str]:
+    """Sequence folder names under data_dir: an object name in the chosen regime(s) (`door`,
+    `door-orbit`), "all" objects, or any folder name as given (`door-orbit`, `partnet_10211`)."""
+    if camera_path not in REGIMES + ("all",):
+        raise BenchmarkError(f"unknown camera_path {camera_path!r}{suggest(camera_path, REGIMES)} "
+                             f"(one of {', '.join(REGIMES)}, or all)")
+    regimes = REGIMES if camera_path == "all" else (camera_path,)
     if obj == "all":
-        found = [o for o in OBJECTS if (data_dir / o).is_dir()]
+        found = [sequence_name(o, r) for r in regimes for o in OBJECTS if (data_dir / sequence_name(o, r)).is_dir()]
         if not found:
-            raise BenchmarkError(f"{data_dir}: holds none of {', '.join(OBJECTS)} "
-                                 "(build them with python -m generators.build --object all)")
+            raise BenchmarkError(f"{data_dir}: holds none of {', '.join(OBJECTS)} in camera_path={camera_path} "
+                                 "(build them with python -m generators.build --object all --camera-path ...)")
         return found
+    if obj in OBJECTS:
+        names = [sequence_name(obj, r) for r in regimes]
+        if camera_path == "all":
+            names = [n for n in names if (data_dir / n).is_dir()] or names[:1]
+        return names
+    if not (data_dir / obj).is_dir():
+        raise BenchmarkError(f"{data_dir / obj}: no such sequence folder (objects: {', '.join(OBJECTS)}"
+                             f"{suggest(obj, OBJECTS)}; build it with python -m generators.build)")
     return [obj]
+
+
+def check_overwrite(path: Path, fingerprint: str, overwrite: bool) -> None:
+    """Refuse to replace a result scored on a different dataset (unless overwrite)."""
+    if overwrite or not path.is_file():
+        return
+    try:
+        old = json.loads(path.read_text()).get("sequence", {}).get("fingerprint")
+    except (json.JSONDecodeError, AttributeError):
+        old = None
+    if old != fingerprint:
+        raise BenchmarkError(f"{path}: holds a result scored on another dataset (fingerprint {old}, this one "
+                             f"{fingerprint}); pass overwrite=true to replace it or results_dir=... to keep both")
+
+
+def check_metric_groups(metrics) -> list[str]:
+    groups = list(metrics)
+    for g in groups:
+        if g not in METRIC_GROUPS:
+            raise BenchmarkError(f"unknown metric group {g!r}{suggest(g, METRIC_GROUPS)} "
+                                 f"(metrics=[{','.join(METRIC_GROUPS)}])")
+    return groups
 
 
 def peak_rss_gib() -> float:
@@ -105,6 +156,9 @@ def peak_rss_gib() -> float:
 
 def run_one(cfg, method_name: str, obj: str) -> dict:
     seq = load_sequence(Path(cfg.data_dir) / obj)
+    fingerprint = dataset_fingerprint(seq.root)
+    out = Path(cfg.results_dir) / method_name / obj
+    check_overwrite(out / "metrics.json", fingerprint, bool(cfg.overwrite))
     options = {k: v for k, v in OmegaConf.to_container(cfg.method, resolve=True).items() if k != "name"}
     options.setdefault("seed", cfg.seed)
     if "progress" in options:
@@ -118,15 +172,15 @@ def run_one(cfg, method_name: str, obj: str) -> dict:
     mesh_cfg = MeshConfig(**{**OmegaConf.to_container(cfg.mesh), "seed": cfg.seed})
     result = evaluate(seq, method, list(cfg.metrics), tracking_cfg, mesh_cfg,
                       RenderConfig(**OmegaConf.to_container(cfg.render)), progress=cfg.progress)
-    out = Path(cfg.results_dir) / method_name / obj
     record = {
-        "schema_version": SCHEMA_VERSION, "method": method_name, "object": obj,
+        "schema_version": SCHEMA_VERSION, "method": method_name, "object": seq.name, "camera_path": seq.regime,
         "metrics": result.metrics, "not_applicable": result.not_applicable, **result.extra,
         "config": {"method": options, "metrics": list(cfg.metrics), "seed": cfg.seed,
                    "tracking": asdict(tracking_cfg), "mesh": asdict(mesh_cfg),
                    "render": OmegaConf.to_container(cfg.render)},
-        "sequence": {"root": str(seq.root), "frames": len(seq.times), "seed": seq.meta.get("seed"),
-                     "generator_version": seq.meta.get("generator_version")},
+        "sequence": {"root": str(seq.root), "name": obj, "fingerprint": fingerprint, "frames": len(seq.times),
+                     "seed": seq.meta.get("seed"), "generator_version": seq.meta.get("generator_version"),
+                     "camera_path": seq.regime, "emf": seq.emf},
         "method_info": method.info(), "versions": versions(),
         "seconds": {"fit": round(fit_seconds, 3), **result.seconds},
         "peak_rss_gib": round(peak_rss_gib(), 3),
@@ -184,7 +238,8 @@ def fail(message: str) -> None:
 def _main(cfg) -> None:
     method_name = cfg.method.name
     try:
-        objects = resolve_objects(Path(cfg.data_dir), cfg.object)
+        check_metric_groups(cfg.metrics)
+        objects = resolve_sequences(Path(cfg.data_dir), cfg.object, cfg.camera_path)
         for obj in objects:
             record = run_one(cfg, method_name, obj)
             print(_summary(record))
@@ -195,10 +250,10 @@ def _main(cfg) -> None:
 
 def main() -> None:
     try:
-        _check_methods_in_argv(sys.argv[1:])
+        chosen = _methods_in_argv(sys.argv[1:])
     except UnknownMethodError as exc:
         fail(str(exc))
-    _register_configs()
+    _register_configs(chosen)
     _main()
 
 

@@ -18,6 +18,7 @@ from .adapters import Method, TrackQuery
 from .errors import BenchmarkError, InconsistentTopologyError, NotApplicable, PredictionError
 from .metrics import geometry, image, tracking
 from .metrics.lpips import load_lpips
+from .names import METRIC_GROUPS, suggest
 from .sequence import Sequence
 
 
@@ -70,8 +71,8 @@ def check_prediction(arr, shape: tuple, what: str, method: str) -> np.ndarray:
     return arr
 
 
-TRACKING_KEYS = ("EPE", "delta_0.05", "delta_0.10")
-MESH_KEYS = ("CD_d_1e-3", "EMD_d")
+TRACKING_KEYS = METRIC_GROUPS["tracking"]
+MESH_KEYS = METRIC_GROUPS["mesh"]
 
 
 def score_tracking(seq: Sequence, method: Method, cfg: TrackingConfig, result: Result) -> None:
@@ -207,9 +208,10 @@ def score_renders(seq: Sequence, method: Method, cfg: RenderConfig, result: Resu
 def evaluate(seq: Sequence, method: Method, metrics: list[str], tracking_cfg: TrackingConfig,
              mesh_cfg: MeshConfig, render_cfg: RenderConfig, progress: bool = True) -> Result:
     result = Result()
-    unknown = set(metrics) - {"tracking", "mesh", "render"}
-    if unknown:
-        raise ValueError(f"unknown metric group(s) {sorted(unknown)} (tracking, mesh, render)")
+    for group in metrics:
+        if group not in METRIC_GROUPS:
+            raise BenchmarkError(f"unknown metric group {group!r}{suggest(group, METRIC_GROUPS)} "
+                                 f"(metrics=[{','.join(METRIC_GROUPS)}])")
     no_gt = "the sequence has no GT meshes (general D-NeRF scene)"
     for group, keys, fn in (("tracking", TRACKING_KEYS, lambda: score_tracking(seq, method, tracking_cfg, result)),
                             ("mesh", MESH_KEYS, lambda: score_meshes(seq, method, mesh_cfg, result, progress)),

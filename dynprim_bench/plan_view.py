@@ -6,7 +6,7 @@ each time, which the per-frame numbers do not show.
         --out results/dprism/door/plan_view.png
 
 GT surface samples are grey (static part) or blue (parts that move), the prediction's red.
-Meshes are read as <meshes>/mesh_<frame:03d>.ply, the layout D-Prism's run folder and the GT use.
+Meshes are read as <meshes>/mesh_<frame>.ply (any zero padding), the layout D-Prism's run folder and the GT use.
 The evaluate CLI writes the same figure as results/<method>/<object>/plan_view.png for every
 method that gives meshes.
 """
@@ -21,6 +21,7 @@ import trimesh
 
 from .errors import BenchmarkError, SequenceError
 from .io import save_figure
+from .names import mesh_index, mesh_name
 from .sequence import Sequence, load_sequence
 
 AXES = "xyz"
@@ -57,12 +58,14 @@ def default_frames(seq: Sequence) -> list[int]:
 
 
 def meshes_from_folder(mesh_dir: Path, frames: list[int]) -> dict[int, trimesh.Trimesh]:
-    """{frame: mesh} from <mesh_dir>/mesh_<frame:03d>.ply; a missing file is a named error."""
+    """{frame: mesh} from <mesh_dir>/mesh_<frame>.ply (names.mesh_name; any zero padding); a
+    missing file is a named error."""
+    by_index = {mesh_index(p.name): p for p in Path(mesh_dir).glob("mesh_*.ply")}
     out = {}
     for f in frames:
-        path = Path(mesh_dir) / f"mesh_{f:03d}.ply"
-        if not path.is_file():
-            raise SequenceError(f"{path}: missing (no predicted mesh for frame {f})")
+        path = by_index.get(f)
+        if path is None:
+            raise SequenceError(f"{Path(mesh_dir) / mesh_name(f, max(frames) + 1)}: missing (no predicted mesh for frame {f})")
         out[f] = trimesh.load(path, process=False, force="mesh")
     return out
 

@@ -5,6 +5,7 @@ Blender folder (transforms_{train,val,test}.json + PNGs, no GT meshes: rendering
 """
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -14,10 +15,10 @@ import imageio.v3 as iio
 import numpy as np
 import trimesh
 
-from . import SCHEMA_VERSION
 from .errors import SequenceError
+from .names import READABLE_SCHEMAS, REGIMES
 
-SUPPORTED_SCHEMAS = {SCHEMA_VERSION}
+SUPPORTED_SCHEMAS = set(READABLE_SCHEMAS)
 TIME_TOL = 1e-6
 
 
@@ -77,6 +78,19 @@ class Sequence:
     def n_parts(self) -> int:
         return len(self.part_names)
 
+    @property
+    def regime(self) -> str:
+        """The camera regime of the train views (names.REGIMES); schema-1.0 builds are all orbits;
+        "unknown" for a folder without our meta.json (a general D-NeRF scene)."""
+        if not self.meta:
+            return "unknown"
+        return self.meta.get("camera_path", {}).get("regime", "orbit")
+
+    @property
+    def emf(self) -> dict:
+        """Effective multi-view factors from meta.json (omega, Omega), {} where not recorded."""
+        return dict(self.meta.get("emf") or {})
+
     def time_index(self, t: float) -> int:
         """Index of GT timestamp t; raises if t is not one of them."""
         i = int(np.argmin(np.abs(self.times - t)))
@@ -123,6 +137,8 @@ def _load_split(root: Path, name: str, required: bool) -> Split | None:
         if not img.is_file():
             raise SequenceError(f"{path}: frame {i} image {img} is missing")
     if not paths:
+        if not required:
+            return None  # an optional split built with 0 views (--val-views 0)
         raise SequenceError(f"{path}: no frames")
     first = root / (paths[0].removeprefix("./") + ".png")
     h, w = iio.improps(first).shape[:2]
@@ -150,6 +166,14 @@ def _load_gt(root: Path, n_times: int) -> tuple[np.ndarray, np.ndarray]:
     return np.stack(verts), faces.astype(np.int64)
 
 
+def dataset_fingerprint(root: str | Path) -> str:
+    """sha256 (first 16 hex digits) of the sequence's meta.json (transforms_train.json for a
+    general D-NeRF scene): which build a result was scored on."""
+    root = Path(root)
+    path = root / "meta.json" if (root / "meta.json").is_file() else root / "transforms_train.json"
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+
 def load_sequence(root: str | Path) -> Sequence:
     """Load and validate a sequence folder; raises SequenceError naming the file and problem."""
     root = Path(root)
@@ -160,6 +184,9 @@ def load_sequence(root: str | Path) -> Sequence:
     if meta and meta.get("schema_version") not in SUPPORTED_SCHEMAS:
         raise SequenceError(f"{meta_path}: schema_version {meta.get('schema_version')!r} unknown "
                             f"(this version reads {sorted(SUPPORTED_SCHEMAS)})")
+    regime = meta.get("camera_path", {}).get("regime") if meta else None
+    if regime is not None and regime not in REGIMES:
+        raise SequenceError(f"{meta_path}: camera_path.regime {regime!r} unknown ({', '.join(REGIMES)})")
     splits = {name: s for name in ("train", "val", "test")
               if (s := _load_split(root, name, required=name == "train")) is not None}
     seq = Sequence(root, meta.get("object", root.name), meta, splits, splits["train"].times)

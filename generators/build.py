@@ -1,16 +1,20 @@
 """Build Dynamic Primitive Dataset sequences.
 
-    python -m generators.build --object pliers            # paper-like default: 200 frames, 800x800
-    python -m generators.build --object all --resolution 400
+    python -m generators.build --object pliers            # paper-like default: 200 frames, 800x800, hemisphere views
+    python -m generators.build --object door --camera-path orbit   # the continuous orbit -> data/door-orbit
+    python -m generators.build --object all --camera-path all      # both regimes side by side
     python -m generators.build --partnet-dir ~/partnet/10211  # a real PartNet-Mobility object
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 import time
 from pathlib import Path
+
+from dynprim_bench.names import DEFAULT_REGIME, REGIMES, sequence_name
 
 from .objects import OBJECTS, UnknownObjectError, build_asset
 from .pipeline import BuildConfig, build_sequence, existing_signature
@@ -29,6 +33,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--test-views", type=int, default=20, help="held-out test views (default 20)")
     p.add_argument("--val-views", type=int, default=5, help="validation views (default 5)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--camera-path", default=DEFAULT_REGIME, choices=REGIMES + ("all",),
+                   help="training views: hemisphere (an independent view per timestamp, the paper's; default), "
+                        "orbit (one continuous path, written to <object>-orbit), or all")
     p.add_argument("--force", action="store_true", help="rebuild sequences that are already complete")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     return p.parse_args(argv)
@@ -65,11 +72,13 @@ def main(argv=None) -> int:
     if not os.access(args.out, os.W_OK | os.X_OK):
         return fail(f"--out {args.out}: not writable")
 
-    cfg = BuildConfig(frames=args.frames, resolution=args.resolution, test_views=args.test_views,
-                      val_views=args.val_views, seed=args.seed)
+    base = BuildConfig(frames=args.frames, resolution=args.resolution, test_views=args.test_views,
+                       val_views=args.val_views, seed=args.seed)
+    regimes = REGIMES if args.camera_path == "all" else (args.camera_path,)
     status = 0
-    for name, partnet in jobs:
-        target = args.out / name
+    for (name, partnet), regime in ((job, r) for job in jobs for r in regimes):
+        cfg = dataclasses.replace(base, camera=dataclasses.replace(base.camera, regime=regime))
+        target = args.out / sequence_name(name, regime)
         have = existing_signature(target)
         if have is not None and not args.force:
             if have == cfg.signature():
@@ -84,7 +93,7 @@ def main(argv=None) -> int:
                            partnet_dir=partnet, progress=not args.quiet)
         except AssetError as exc:
             return fail(str(exc))
-        print(f"{name}: {cfg.frames} frames at {cfg.resolution}px in {time.perf_counter() - start:.1f} s -> {target}")
+        print(f"{name} ({regime}): {cfg.frames} frames at {cfg.resolution}px in {time.perf_counter() - start:.1f} s -> {target}")
     return status
 
 

@@ -2,6 +2,11 @@
 
 Convention: world Z-up; c2w in OpenGL/Blender form (camera x right, y up, looks along -z), as
 D-NeRF's transforms_*.json store them.
+
+Two regimes for the training views (`CameraPathConfig.regime`, names in dynprim_bench.names):
+`hemisphere` gives every timestamp its own seeded viewpoint on the upper-hemisphere band (the
+"teleporting" camera of D-NeRF's and DG-Mesh's synthetic scenes, the paper's regime); `orbit` is
+one continuous hand-held path (a casual capture).
 """
 from __future__ import annotations
 
@@ -9,14 +14,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dynprim_bench.names import DEFAULT_REGIME, REGIMES
+
 # D-NeRF's synthetic scenes use this field of view (transforms_*.json: camera_angle_x).
 DNERF_CAMERA_ANGLE_X = 0.6911112070083618
 
 
 @dataclass(frozen=True)
 class CameraPathConfig:
+    regime: str = DEFAULT_REGIME  # "hemisphere" (independent view per timestamp) or "orbit" (continuous)
     radius: float = 4.0  # distance to the look-at point, scene units (D-NeRF: ~4)
     elevation_deg: tuple[float, float] = (15.0, 50.0)  # band on the upper hemisphere
+    # orbit only:
     azimuth_turns: float = 1.0  # full turns around the object over the sequence
     elevation_cycles: float = 1.5  # up-and-down sweeps through the band over the sequence
     jitter_deg: float = 1.5  # amplitude of smooth hand-held jitter in azimuth/elevation
@@ -56,7 +65,26 @@ def smooth_noise(times: np.ndarray, rng: np.random.Generator, dims: int, n_waves
 
 
 def train_path(times: np.ndarray, cfg: CameraPathConfig, rng: np.random.Generator) -> np.ndarray:
-    """The monocular capture: one c2w [T, 4, 4] per timestamp on a continuous hemisphere path."""
+    """The monocular capture: one c2w [T, 4, 4] per timestamp, in the regime `cfg.regime`."""
+    if cfg.regime == "hemisphere":
+        return hemisphere_views(len(times), cfg, rng)
+    if cfg.regime == "orbit":
+        return orbit_path(times, cfg, rng)
+    raise ValueError(f"unknown camera regime {cfg.regime!r} ({', '.join(REGIMES)})")
+
+
+def hemisphere_views(n: int, cfg: CameraPathConfig, rng: np.random.Generator) -> np.ndarray:
+    """n independent viewpoints c2w [n, 4, 4]: azimuth uniform in [0, 2 pi), elevation uniform by
+    area on the band (sin(elevation) uniform), at cfg.radius, looking at the origin."""
+    lo, hi = np.radians(cfg.elevation_deg)
+    azimuth = rng.uniform(0, 2 * np.pi, size=n)
+    elevation = np.arcsin(rng.uniform(np.sin(lo), np.sin(hi), size=n))
+    return np.stack([look_at(e, np.zeros(3)) for e in spherical_to_xyz(cfg.radius, azimuth, elevation)])
+
+
+def orbit_path(times: np.ndarray, cfg: CameraPathConfig, rng: np.random.Generator) -> np.ndarray:
+    """One continuous hand-held path c2w [T, 4, 4]: `azimuth_turns` turns, `elevation_cycles`
+    sweeps through the band, smooth seeded jitter of angles, radius and look-at point."""
     times = np.asarray(times, dtype=np.float64)
     lo, hi = np.radians(cfg.elevation_deg)
     azimuth0 = rng.uniform(0, 2 * np.pi)

@@ -16,7 +16,9 @@ import numpy as np
 from PIL import Image
 from tqdm import tqdm
 
-from dynprim_bench import SCHEMA_VERSION
+from dynprim_bench.names import SCHEMA_VERSION, frame_name, mesh_name
+from dynprim_bench.metrics import emf
+from dynprim_bench.metrics.tracking import points_on_mesh, sample_surface
 from dynprim_bench.seeding import stage_rng, stage_seed
 
 from . import __version__, camera_path
@@ -41,11 +43,7 @@ class BuildConfig:
     def signature(self) -> dict:
         """The settings that decide a sequence's content (compared before skipping a build)."""
         return {"frames": self.frames, "resolution": self.resolution, "test_views": self.test_views,
-                "val_views": self.val_views, "seed": self.seed}
-
-
-def frame_name(i: int, n: int) -> str:
-    return f"r_{i:0{max(3, len(str(n - 1)))}d}"
+                "val_views": self.val_views, "seed": self.seed, "camera_path": self.camera.regime}
 
 
 def subset_indices(n_frames: int, n_views: int, offset: float = 0.0) -> np.ndarray:
@@ -137,7 +135,7 @@ def _build_into(root: Path, cfg: BuildConfig, object_name, partnet_dir, progress
 
     gt = root / "gt"
     for i in range(n):
-        write_mesh(verts[i], obj.gt_faces, gt / f"mesh_{i:0{max(3, len(str(n - 1)))}d}.ply")
+        write_mesh(verts[i], obj.gt_faces, gt / mesh_name(i, n))
     write_npz(gt / "parts.npz", part_labels=obj.gt_labels, part_poses=poses.astype(np.float64),
               part_names=np.array(obj.part_links), times=times, qpos=qpos,
               joint_names=np.array(obj.kinematics.joint_names))
@@ -145,6 +143,7 @@ def _build_into(root: Path, cfg: BuildConfig, object_name, partnet_dir, progress
     pts = rng.uniform(motion_range[0], motion_range[1], size=(cfg.n_points3d, 3))
     write_points(pts, rng.integers(0, 256, size=(cfg.n_points3d, 3), dtype=np.uint8), root / "points3d.ply")
     write_gif(previews, root / "preview.gif")
+    emf = multiview_factors(train_c2w, verts, obj.gt_faces)
 
     meta = {
         "schema_version": SCHEMA_VERSION,
@@ -155,6 +154,7 @@ def _build_into(root: Path, cfg: BuildConfig, object_name, partnet_dir, progress
         "frames": {split: int(len(idx)) for split, (idx, _) in splits.items()},
         "image_size": [res, res], "camera_angle_x": cam.camera_angle_x, "near": 2.0, "far": 6.0,
         "camera_path": asdict(cam),
+        "emf": emf,
         "motion_range": {"min": motion_range[0], "max": motion_range[1]},
         "units": "scene units: the object's largest rest extent is 1",
         "coordinates": {"world": "Z-up, right-handed", "camera": "OpenGL c2w (x right, y up, looks along -z)"},
@@ -167,6 +167,24 @@ def _build_into(root: Path, cfg: BuildConfig, object_name, partnet_dir, progress
                    for j in obj.kinematics.joints],
     }
     write_json(meta, root / "meta.json")
+
+
+EMF_POINTS = 10_000
+
+
+def multiview_factors(train_c2w: np.ndarray, verts: np.ndarray, faces: np.ndarray) -> dict:
+    """DyCheck's effective multi-view factors of the train cameras (metrics.emf), Omega from GT
+    surface samples (fixed seed), for meta.json."""
+    fi, bary = sample_surface(verts[0], faces, EMF_POINTS, seed=0)
+    points = points_on_mesh(verts, faces, fi, bary)  # [T, N, 3]
+    ratios = emf.full_emf_per_pair(train_c2w, points)
+    omega_full = emf.full_emf(train_c2w, points)
+    return {"omega_deg_per_frame": emf.angular_emf(train_c2w),
+            "Omega": omega_full,
+            "Omega_statistic": f"median over the {int(np.isfinite(ratios).sum())} of {len(ratios)} consecutive "
+                               f"train-frame pairs whose mean surface-point displacement exceeds {emf.MIN_MOTION:g} "
+                               f"({EMF_POINTS} area-weighted GT samples)",
+            "reference": "DyCheck (Gao et al., NeurIPS 2022) dycheck/processors/emf.py; omega per frame, not per second"}
 
 
 def _preview_frame(rgba: np.ndarray, size: int = 160) -> np.ndarray:

@@ -44,9 +44,10 @@ def mesh_sequence(model: DPrism, times: np.ndarray, alive: np.ndarray) -> tuple[
 def write_mesh_sequence(verts: np.ndarray, faces: np.ndarray, folder: Path) -> None:
     from generators.writers import write_mesh
 
-    width = max(3, len(str(len(verts) - 1)))
+    from dynprim_bench.names import mesh_name
+
     for i, v in enumerate(verts):
-        write_mesh(v, faces, Path(folder) / f"mesh_{i:0{width}d}.ply")
+        write_mesh(v, faces, Path(folder) / mesh_name(i, len(verts)))
 
 
 @torch.no_grad()

@@ -9,6 +9,7 @@ import pytest
 import trimesh
 
 from conftest import build_tiny
+from dynprim_bench.names import SCHEMA_VERSION
 from generators.build import main as build_main
 from generators.objects import OBJECTS, build_asset
 from generators.partnet import load_articulated
@@ -18,7 +19,8 @@ from generators.partnet import load_articulated
 def test_every_object_builds_tiny(tmp_path, name):
     root = build_tiny(tmp_path, name, frames=4, resolution=32, test_views=1, val_views=1)
     meta = json.loads((root / "meta.json").read_text())
-    assert meta["object"] == name and meta["schema_version"] == "1.0"
+    assert meta["object"] == name and meta["schema_version"] == SCHEMA_VERSION == "1.1"
+    assert meta["camera_path"]["regime"] == "hemisphere" and meta["emf"]["omega_deg_per_frame"] > 20
     assert meta["frames"] == {"train": 4, "test": 1, "val": 1}
     assert meta["render"]["platform"] in ("egl", "osmesa")
     for f in ("asset/mobility.urdf", "asset/semantics.txt", "asset/bounding_box.json", "asset/meta.json",

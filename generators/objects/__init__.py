@@ -6,7 +6,7 @@ import importlib
 
 from ..asset import Asset
 
-OBJECTS = ("rubiks_cube", "treasure_box", "door", "pliers", "folding_chair", "sunglasses")
+from dynprim_bench.names import OBJECTS  # noqa: F401  (one place for every layer)
 
 
 class UnknownObjectError(ValueError):
