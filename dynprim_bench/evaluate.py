@@ -12,12 +12,13 @@ is not overwritten unless overwrite=true.
 from __future__ import annotations
 
 import json
+import os
 import platform
 import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Optional
 
 import hydra
 import numpy as np
@@ -31,6 +32,7 @@ from .harness import MeshConfig, RenderConfig, TrackingConfig, evaluate
 from .io import save_figure, write_csv, write_json
 from .names import DEFAULT_REGIME, METRIC_GROUPS, OBJECTS, REGIMES, SCHEMA_VERSION, sequence_name, suggest
 from .sequence import dataset_fingerprint, load_sequence
+from .threads import configure_threads, describe
 
 
 @dataclass
@@ -48,6 +50,7 @@ class EvaluateConfig:
     metrics: list = field(default_factory=lambda: ["tracking", "mesh", "render"])
     seed: int = 0  # the sampling seed of every metric (and the method's, unless it sets its own)
     overwrite: bool = False  # replace a result that was scored on a different dataset
+    threads: Optional[int] = None  # torch / OpenMP threads (default: $OMP_NUM_THREADS, else the available cores)
     progress: bool = True
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     mesh: MeshConfig = field(default_factory=MeshConfig)
@@ -154,7 +157,7 @@ def peak_rss_gib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20  # Linux: KiB
 
 
-def run_one(cfg, method_name: str, obj: str) -> dict:
+def run_one(cfg, method_name: str, obj: str, threads_info: dict | None = None) -> dict:
     seq = load_sequence(Path(cfg.data_dir) / obj)
     fingerprint = dataset_fingerprint(seq.root)
     out = Path(cfg.results_dir) / method_name / obj
@@ -183,7 +186,7 @@ def run_one(cfg, method_name: str, obj: str) -> dict:
                      "camera_path": seq.regime, "emf": seq.emf},
         "method_info": method.info(), "versions": versions(),
         "seconds": {"fit": round(fit_seconds, 3), **result.seconds},
-        "peak_rss_gib": round(peak_rss_gib(), 3),
+        "peak_rss_gib": round(peak_rss_gib(), 3), "threads": threads_info,
     }
     write_json(record, out / "metrics.json", nan_as_null=True)
     if result.per_frame:
@@ -240,8 +243,10 @@ def _main(cfg) -> None:
     try:
         check_metric_groups(cfg.metrics)
         objects = resolve_sequences(Path(cfg.data_dir), cfg.object, cfg.camera_path)
+        threads_info = configure_threads(cfg.threads)
+        print(describe(threads_info))
         for obj in objects:
-            record = run_one(cfg, method_name, obj)
+            record = run_one(cfg, method_name, obj, threads_info)
             print(_summary(record))
             print(f"  -> {Path(cfg.results_dir) / method_name / obj / 'metrics.json'}")
     except BenchmarkError as exc:
@@ -249,6 +254,7 @@ def _main(cfg) -> None:
 
 
 def main() -> None:
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before anything imports torch (see threads.py)
     try:
         chosen = _methods_in_argv(sys.argv[1:])
     except UnknownMethodError as exc:

@@ -178,12 +178,13 @@ def multiview_factors(train_c2w: np.ndarray, verts: np.ndarray, faces: np.ndarra
     fi, bary = sample_surface(verts[0], faces, EMF_POINTS, seed=0)
     points = points_on_mesh(verts, faces, fi, bary)  # [T, N, 3]
     ratios = emf.full_emf_per_pair(train_c2w, points)
-    omega_full = emf.full_emf(train_c2w, points)
+    moving = np.linalg.norm(points - points[:1], axis=-1).max(0) > emf.MIN_MOTION
     return {"omega_deg_per_frame": emf.angular_emf(train_c2w),
-            "Omega": omega_full,
+            "Omega": emf.full_emf(train_c2w, points),
+            "Omega_moving_parts": emf.full_emf(train_c2w, points[:, moving]) if moving.any() else None,
             "Omega_statistic": f"median over the {int(np.isfinite(ratios).sum())} of {len(ratios)} consecutive "
                                f"train-frame pairs whose mean surface-point displacement exceeds {emf.MIN_MOTION:g} "
-                               f"({EMF_POINTS} area-weighted GT samples)",
+                               f"({EMF_POINTS} area-weighted GT samples; Omega_moving_parts: only the samples that move)",
             "reference": "DyCheck (Gao et al., NeurIPS 2022) dycheck/processors/emf.py; omega per frame, not per second"}
 
 

@@ -61,7 +61,9 @@ class DPrismMethod(Method):
         self.seq = sequence
         self.cfg = self.config_for(sequence.meta.get("object", sequence.name))
         data = TrainingData.from_sequence(sequence, self.cfg.train.resolution, crop=self.cfg.train.crop)
-        controller = AdaptiveControl(self.cfg.control) if self.cfg.control.enabled else NoControl()
+        extent = float(np.ptp(np.asarray(data.motion_range), axis=0).max())
+        controller = (AdaptiveControl(self.cfg.control, extent, Path(workdir) / "control_log.jsonl")
+                      if self.cfg.control.enabled else NoControl())
         self.trainer = Trainer(self.cfg, data, workdir, controller=controller, progress=bool(self.options.get("progress", True)))
         self.pixel_scale = data.pixel_scale
         self.train_info = self.trainer.run()

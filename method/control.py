@@ -1,13 +1,17 @@
 """Adaptive control of the primitive set (D-Prism Sec. 3.2.3): clone, merge, prune.
 
-The trainer calls `step()` every `train.control_every` main-stage iterations. Every change goes
-through `remap()`, which rebuilds the primitive and Gaussian tensors from a row map and carries the
-Adam moments of kept rows over (new rows start at zero), so no optimiser state outlives the
-parameters it belonged to. Each operation is appended to <run_dir>/control_log.jsonl.
+A strategy in gsplat's sense (`gsplat/strategy/default.py`): it sees the model's parameters, the
+optimizer and its own state, never the trainer. The trainer calls `observe()` after each
+main-stage backward pass and `step()` every `train.control_every` main-stage iterations. Every
+change goes through `remap()`, which rebuilds the primitive and Gaussian tensors from a row map
+and edits the optimizer's state in place: the moments of kept rows follow them, new rows start at
+zero, step counts are kept, and the optimizer object (with its parameter groups) stays the same.
+Each operation is appended to `log_path` (the run's control_log.jsonl).
 """
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -20,7 +24,7 @@ from .rotation import rotation_6d_to_matrix
 
 
 class NoControl:
-    def step(self, trainer, iteration: int) -> bool:
+    def step(self, model, optimizer, iteration: int) -> bool:
         return False
 
 
@@ -70,15 +74,14 @@ def volume_jump_prune(volumes: np.ndarray, jump: float) -> np.ndarray:
 
 
 class AdaptiveControl:
-    def __init__(self, cfg: ControlConfig | None = None):
+    def __init__(self, cfg: ControlConfig | None = None, scene_extent: float = 1.0, log_path: Path | None = None):
+        """scene_extent: the largest side of the motion range (the clone rule's size reference)."""
         self.cfg = cfg or ControlConfig()
+        self.scene_extent = float(scene_extent)
+        self.log_path = None if log_path is None else Path(log_path)
         self.grad_accum = None
         self.grad_count = 0
         self.log: list[dict] = []
-
-    @classmethod
-    def from_config(cls, options: dict) -> "AdaptiveControl":
-        return cls(ControlConfig(**options))
 
     def state(self) -> dict:
         return {"log": self.log}
@@ -107,38 +110,36 @@ class AdaptiveControl:
         total = torch.zeros(model.prims.K).index_add_(0, prim, torch.ones_like(mean))
         return torch.nonzero(high / total.clamp_min(1) > self.cfg.tau_p).flatten().tolist()
 
-    def step(self, trainer, iteration: int) -> bool:
-        model, cfg = trainer.model, self.cfg
+    def step(self, model, optimizer, iteration: int) -> bool:
+        """One control step; True when the primitive set changed."""
+        cfg = self.cfg
         changed, fresh = False, range(0)
         with torch.no_grad():
             if cfg.clone:
                 cands = self.clone_candidates(model)[: max(cfg.max_primitives - model.prims.K, 0)]
                 if cands:
-                    extent = float(np.ptp(trainer.data.motion_range, axis=0).max())
-                    shrink = [bool(model.prims.scale[k].max() > cfg.clone_max_scale * extent) for k in cands]
-                    self.clone(trainer, cands, shrink)
+                    shrink = [bool(model.prims.scale[k].max() > cfg.clone_max_scale * self.scene_extent) for k in cands]
+                    self.clone(model, optimizer, cands, shrink, iteration)
                     fresh = range(model.prims.K - len(cands), model.prims.K)
-                    self._record(trainer, iteration, "clone", cands, shrunk=[k for k, s in zip(cands, shrink) if s])
+                    self._record(model, iteration, "clone", cands, shrunk=[k for k, s in zip(cands, shrink) if s])
                     changed = True
             if cfg.merge and model.prims.K > 1:
-                merged = self.merge(trainer, fresh)
+                merged = self.merge(model, optimizer, iteration, fresh)
                 if merged:
-                    self._record(trainer, iteration, "merge", merged)
+                    self._record(model, iteration, "merge", merged)
                     changed = True
             if cfg.prune and model.prims.K > 1:
-                pruned = self.prune(trainer)
+                pruned = self.prune(model, optimizer, iteration)
                 if pruned:
-                    self._record(trainer, iteration, "prune", pruned)
+                    self._record(model, iteration, "prune", pruned)
                     changed = True
         self.grad_accum, self.grad_count = None, 0
         return changed
 
     @torch.no_grad()
-    def clone(self, trainer, prims: list[int], shrink: list[bool]) -> None:
-        model = trainer.model
+    def clone(self, model, optimizer, prims: list[int], shrink: list[bool], iteration: int = 0) -> None:
         K = model.prims.K
-        source = list(range(K)) + list(prims)
-        remap(trainer, source, fresh=[False] * K + [True] * len(prims))
+        remap(model, optimizer, list(range(K)) + list(prims), fresh=[False] * K + [True] * len(prims), seed=iteration)
         for j, (k, s) in enumerate(zip(prims, shrink)):
             if s:  # halve the largest axis of both the original and its clone
                 for row in (k, K + j):
@@ -146,11 +147,11 @@ class AdaptiveControl:
                     model.prims.log_scale.data[row, axis] -= np.log(2.0)  # halves the world scale too
 
     @torch.no_grad()
-    def merge(self, trainer, fresh: range = range(0)) -> list[list[int]]:
+    def merge(self, model, optimizer, iteration: int = 0, fresh: range = range(0)) -> list[list[int]]:
         """`fresh`: primitives cloned at this step; they take no part until the next control step
         (a clone sits on its source, so it would otherwise merge straight back)."""
-        model, cfg = trainer.model, self.cfg
-        gen = torch.Generator().manual_seed(trainer.iteration)
+        cfg = self.cfg
+        gen = torch.Generator().manual_seed(iteration)
         times = np.linspace(0, 1, max(2, cfg.overlap_times))
         e, s = model.prims.e, model.prims.scale
         O = np.mean([overlap_matrix(p.T, rotation_6d_to_matrix(p.rot6d), e, s, cfg.overlap_points, gen)
@@ -176,91 +177,105 @@ class AdaptiveControl:
         keep = [k for k in range(model.prims.K) if k not in drop]
         for k, T in new_T.items():
             model.prims.T.data[k] = T
-        remap(trainer, keep, fresh=[False] * len(keep))
+        remap(model, optimizer, keep, fresh=[False] * len(keep), seed=iteration)
         return [[int(k) for k in g] for g in groups]
 
     @torch.no_grad()
-    def prune(self, trainer) -> list[int]:
-        model, cfg = trainer.model, self.cfg
+    def prune(self, model, optimizer, iteration: int = 0) -> list[int]:
+        cfg = self.cfg
         low = (model.prims.opacity < cfg.prune_opacity).numpy()
         low |= volume_jump_prune(model.prims.volume().numpy(), cfg.prune_volume_jump)
         if low.all():  # never remove everything: keep the most opaque
             low[int(model.prims.opacity.argmax())] = False
         removed = np.nonzero(low)[0].tolist()
         if removed:
-            remap(trainer, [k for k in range(model.prims.K) if not low[k]], fresh=[False] * int((~low).sum()))
+            remap(model, optimizer, [k for k in range(model.prims.K) if not low[k]],
+                  fresh=[False] * int((~low).sum()), seed=iteration)
         return removed
 
-    def _record(self, trainer, iteration: int, op: str, prims, **extra) -> None:
-        entry = {"iteration": iteration, "op": op, "primitives": prims, "K_after": trainer.model.prims.K, **extra}
+    def _record(self, model, iteration: int, op: str, prims, **extra) -> None:
+        entry = {"iteration": iteration, "op": op, "primitives": prims, "K_after": model.prims.K, **extra}
         self.log.append(entry)
-        with open(trainer.run_dir / "control_log.jsonl", "a") as f:
-            f.write(json.dumps(entry) + "\n")
+        if self.log_path is not None:
+            with open(self.log_path, "a") as f:
+                f.write(json.dumps(entry) + "\n")
 
 
 # ----- model surgery --------------------------------------------------------------------------
 
 PRIMITIVE_PARAMS = ("T", "log_scale", "rot6d", "e_raw", "opacity_raw")
 GAUSSIAN_PARAMS = ("bary_logits", "sh", "log_scale_offset", "quat_offset")
+PER_FRAME_PARAMS = ("frame_dT", "frame_dR")  # [n_frames, K, ...] (deform=false): primitive rows on dim 1
 
 
-def _take(t: torch.Tensor, rows: torch.Tensor, fill: torch.Tensor | None = None) -> torch.Tensor:
-    """t[rows] with rows == -1 filled by `fill` (zeros by default)."""
-    out = t[rows.clamp_min(0)].clone()
+def _take(t: torch.Tensor, rows: torch.Tensor, fill: torch.Tensor | None = None, dim: int = 0) -> torch.Tensor:
+    """t's rows (along `dim`) with rows == -1 filled by `fill` (zeros by default)."""
+    out = t.index_select(dim, rows.clamp_min(0)).clone()
     new = rows < 0
     if new.any():
-        out[new] = 0 if fill is None else fill[new]
+        idx = torch.nonzero(new).flatten()
+        out.index_copy_(dim, idx, torch.zeros_like(out.index_select(dim, idx)) if fill is None else fill.index_select(dim, idx))
     return out
 
 
-def remap(trainer, source: list[int], fresh: list[bool]) -> None:
+def _resize_param(optimizer, param: torch.nn.Parameter, data: torch.Tensor, rows: torch.Tensor, dim: int = 0) -> None:
+    """param.data = data, and the optimizer's moments of `param` taken by the same rows (new rows
+    zero); the step count and the Parameter object (so the optimizer's groups) stay the same.
+    gsplat's `_update_param_with_optimizer`, for parameters edited in place."""
+    param.data = data
+    state = optimizer.state.get(param) if optimizer is not None else None
+    if not state:
+        return
+    for key in ("exp_avg", "exp_avg_sq"):
+        if key in state:
+            state[key] = _take(state[key], rows, dim=dim)
+
+
+def remap(model, optimizer, source: list[int], fresh: list[bool], seed: int = 0) -> None:
     """New primitive j copies old primitive source[j]. Its Gaussians are the old ones of source[j],
     or, where fresh[j], newly sampled ones (colours copied from the source's). Adam moments follow
-    the rows they belong to; new rows start at zero."""
-    model = trainer.model
+    the rows they belong to; new rows start at zero. `seed` seeds the new Gaussians' sampling."""
     p, g = model.prims, model.gaussians
     src = torch.tensor(source, dtype=torch.long)
-    old_state = {id(param): trainer.optimizer.state.get(param, None) for param in model.parameters()} if trainer.optimizer else {}
     prim_rows = torch.tensor([k if not f else -1 for k, f in zip(source, fresh)], dtype=torch.long)
     # Gaussians of the new set, as rows into the old set (-1 = newly sampled)
-    rng = np.random.default_rng(trainer.iteration + 7919 * len(source))
+    rng = np.random.default_rng(seed + 7919 * len(source))
     n_per = model.cfg.n_gs
     rows, new_prim, faces, bary, sh_src = [], [], [], [], []
     old_prim = g.primitive
     for j, (k, f) in enumerate(zip(source, fresh)):
+        idx = torch.nonzero(old_prim == k).flatten()
         if f:
-            idx = torch.nonzero(old_prim == k).flatten()
             pick = idx[torch.tensor(rng.integers(0, len(idx), n_per))]
             rows.append(torch.full((n_per,), -1, dtype=torch.long))
             faces.append(torch.tensor(rng.integers(0, p.faces.shape[0], n_per)))
             bary.append(torch.tensor(np.log(rng.dirichlet(np.ones(3), n_per)), dtype=torch.float32))
             sh_src.append(pick)
         else:
-            idx = torch.nonzero(old_prim == k).flatten()
             rows.append(idx)
             faces.append(g.face[idx])
             bary.append(g.bary_logits.data[idx])
             sh_src.append(idx)
         new_prim.append(torch.full((len(rows[-1]),), j, dtype=torch.long))
     g_rows = torch.cat(rows)
-    sh_fill = g.sh.data[torch.cat(sh_src)]
     with torch.no_grad():
         for name in PRIMITIVE_PARAMS:
             param = getattr(p, name)
-            param.data = param.data[src].clone()
+            _resize_param(optimizer, param, param.data[src].clone(), prim_rows)
+        sh_fill = g.sh.data[torch.cat(sh_src)].clone()
         g.face = torch.cat(faces)
         g.primitive = torch.cat(new_prim)
-        g.bary_logits.data = torch.cat(bary)
-        g.sh.data = sh_fill.clone()
-        g.log_scale_offset.data = _take(g.log_scale_offset.data, g_rows)
+        _resize_param(optimizer, g.bary_logits, torch.cat(bary), g_rows)
+        _resize_param(optimizer, g.sh, sh_fill, g_rows)
+        _resize_param(optimizer, g.log_scale_offset, _take(g.log_scale_offset.data, g_rows), g_rows)
         quat_fill = torch.tensor([[1.0, 0, 0, 0]]).repeat(len(g_rows), 1)
-        g.quat_offset.data = _take(g.quat_offset.data, g_rows, quat_fill)
+        _resize_param(optimizer, g.quat_offset, _take(g.quat_offset.data, g_rows, quat_fill), g_rows)
         g.neighbours = _neighbours(g, p, model.cfg.gs_neighbours == "shape")
-    if not model.cfg.deform:
-        model.frame_dT.data = model.frame_dT.data[:, src].clone()
-        model.frame_dR.data = model.frame_dR.data[:, src].clone()
+        if not model.cfg.deform:
+            for name in PER_FRAME_PARAMS:
+                param = getattr(model, name)
+                _resize_param(optimizer, param, param.data[:, src].clone(), prim_rows, dim=1)
     model.cfg.K = p.K
-    trainer.rebuild_optimizer_state(old_state, prim_rows, g_rows, src)
 
 
 def _neighbours(g, p, on_shape: bool) -> torch.Tensor:

@@ -93,28 +93,6 @@ class Trainer:
         self.optimizer = torch.optim.Adam(groups, eps=1e-15)
         self._stage = stage
 
-    def rebuild_optimizer_state(self, old_state: dict, prim_rows: torch.Tensor, gauss_rows: torch.Tensor,
-                                src: torch.Tensor) -> None:
-        """After adaptive control changed the primitive / Gaussian sets: a new Adam whose moments
-        are the old ones of the rows that were kept (new rows: zero); untouched parameters keep theirs."""
-        from .control import GAUSSIAN_PARAMS, PRIMITIVE_PARAMS, _take
-
-        self.build_optimizer()
-        m = self.model
-        rows = {id(getattr(m.prims, n)): prim_rows for n in PRIMITIVE_PARAMS}
-        rows.update({id(getattr(m.gaussians, n)): gauss_rows for n in GAUSSIAN_PARAMS})
-        for group in self.optimizer.param_groups:
-            for param in group["params"]:
-                old = old_state.get(id(param))
-                if not old:
-                    continue
-                if id(param) in rows:
-                    r = rows[id(param)]
-                    self.optimizer.state[param] = {"step": old["step"], "exp_avg": _take(old["exp_avg"], r),
-                                                   "exp_avg_sq": _take(old["exp_avg_sq"], r)}
-                elif old["exp_avg"].shape == param.shape:
-                    self.optimizer.state[param] = old
-
     # ----- one iteration ------------------------------------------------------------------
     def losses(self, i: int) -> dict[str, torch.Tensor]:
         cfg, m, d = self.cfg, self.model, self.data
@@ -215,8 +193,7 @@ class Trainer:
         done_main = self.iteration - t.warmup_iters
         if (self.stage() == "main" and t.control_every > 0 and done_main > 0 and done_main % t.control_every == 0
                 and self.iteration < t.warmup_iters + t.main_iters):
-            if self.controller.step(self, self.iteration):
-                self.build_optimizer()
+            self.controller.step(self.model, self.optimizer, self.iteration)  # edits the optimizer's state in place
         return {"iteration": self.iteration, "stage": self._stage, "total": float(total.detach()), **{k: float(v.detach()) for k, v in L.items()}}
 
     # ----- loop, checkpoints ----------------------------------------------------------------

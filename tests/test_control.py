@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,7 +19,8 @@ def _trainer(seq_root, run_dir, K=6, iters=(2, 6, 0), control_every=0, **control
                   "ckpt_every": 1000, "control_every": control_every},
         "control": control})
     data = TrainingData.from_sequence(load_sequence(seq_root), cfg.train.resolution, crop=cfg.train.crop)
-    tr = Trainer(cfg, data, run_dir, controller=AdaptiveControl(cfg.control), progress=False)
+    ctrl = AdaptiveControl(cfg.control, float(np.ptp(data.motion_range, axis=0).max()), Path(run_dir) / "control_log.jsonl")
+    tr = Trainer(cfg, data, run_dir, controller=ctrl, progress=False)
     tr.iteration = cfg.train.warmup_iters  # main stage
     tr.build_optimizer()
     return tr
@@ -65,7 +67,7 @@ def test_clone_adds_a_primitive_with_its_own_gaussians(tiny_door, tmp_path):
     _step_once(tr)
     ctrl, K, N = tr.controller, tr.model.prims.K, len(tr.model.gaussians)
     before = {n: getattr(tr.model.prims, n).data[2].clone() for n in ("T", "log_scale", "rot6d")}
-    ctrl.clone(tr, [2], [False])
+    ctrl.clone(tr.model, tr.optimizer, [2], [False])
     assert tr.model.prims.K == K + 1 and len(tr.model.gaussians) == N + 20
     for n, v in before.items():
         torch.testing.assert_close(getattr(tr.model.prims, n).data[K], v)  # identical, in place
@@ -91,7 +93,7 @@ def test_training_feeds_gaussian_gradients_to_the_clone_rule(tiny_door, tmp_path
 def test_a_fresh_clone_is_not_merged_back_into_its_source_at_the_same_step(tiny_door, tmp_path):
     tr = _trainer(tiny_door, tmp_path, K=6, tau_g=0.0, merge_tau=0.0, prune=False)
     _step_once(tr)
-    tr.controller.step(tr, tr.iteration)
+    tr.controller.step(tr.model, tr.optimizer, tr.iteration)
     log = [json.loads(line) for line in (tmp_path / "control_log.jsonl").read_text().splitlines()]
     assert log[0]["op"] == "clone" and log[0]["primitives"] == list(range(6)) and log[0]["K_after"] == 12
     merges = [g for e in log if e["op"] == "merge" for g in e["primitives"]]
@@ -116,7 +118,7 @@ def test_merge_takes_volume_weighted_T_and_the_largest_attributes(tiny_door, tmp
                 head.bias.zero_()
     vol = p.volume().detach().numpy()
     expected_T = (vol[0] * np.array([0.0, 0, 0]) + vol[1] * np.array([0.1, 0, 0])) / (vol[0] + vol[1])
-    groups = tr.controller.merge(tr)
+    groups = tr.controller.merge(tr.model, tr.optimizer)
     assert groups == [[0, 1]]
     assert tr.model.prims.K == 2
     # with zero offsets, canonical T = observation T
@@ -127,7 +129,7 @@ def test_merge_takes_volume_weighted_T_and_the_largest_attributes(tiny_door, tmp
     with torch.no_grad():  # a sphere inside another (overlap ~100% > 80%) is dropped, not averaged in
         tr.model.prims.T.data[:] = torch.tensor([[0.0, 0, 0], [0.02, 0, 0]])
         tr.model.prims.log_scale.data[1] = np.log(0.2 / float(tr.model.prims.s_scene))
-    assert tr.controller.merge(tr) == [[0, 1]]
+    assert tr.controller.merge(tr.model, tr.optimizer) == [[0, 1]]
     np.testing.assert_allclose(tr.model.prims.T.data[0].numpy(), [0, 0, 0], atol=1e-6)
 
 
@@ -137,7 +139,7 @@ def test_prune_removes_transparent_primitives(tiny_door, tmp_path):
     with torch.no_grad():
         tr.model.prims.opacity_raw.data[1] = -5.0  # opacity 0.007
         tr.model.prims.log_scale.data[:] = np.log(0.2)
-    assert tr.controller.prune(tr) == [1]
+    assert tr.controller.prune(tr.model, tr.optimizer) == [1]
     assert tr.model.prims.K == 3
     _check_optimizer_matches(tr)
 
@@ -157,3 +159,42 @@ def test_control_run_with_too_many_primitives_ends_with_fewer(tiny_door, tmp_pat
     again_info = again.run()
     assert again_info["resumed"] and again_info["K_final"] == info["K_final"]
     assert torch.equal(again.model.prims.T, tr.model.prims.T)
+
+
+def test_adam_moments_and_step_counts_survive_a_control_change(tiny_door, tmp_path):
+    tr = _trainer(tiny_door, tmp_path, K=4)
+    for _ in range(3):
+        tr.step()
+    opt, m = tr.optimizer, tr.model
+    net = next(m.deform.parameters())
+    before_net = {k: v.clone() if torch.is_tensor(v) else v for k, v in opt.state[net].items()}
+    before_T = {k: v.clone() for k, v in opt.state[m.prims.T].items()}
+    before_sh = opt.state[m.gaussians.sh]["exp_avg"].clone()
+    kept_gauss = torch.nonzero(m.gaussians.primitive != 1).flatten()
+    tr.controller.clone(m, opt, [3], [False])
+    with torch.no_grad():
+        m.prims.opacity_raw.data[1] = -5.0
+    assert tr.controller.prune(m, opt) == [1]
+    assert tr.optimizer is opt  # the same optimizer, its groups hold the same Parameters
+    assert int(opt.state[net]["step"]) == int(before_net["step"]) == 3
+    torch.testing.assert_close(opt.state[net]["exp_avg"], before_net["exp_avg"])  # untouched parameters keep theirs
+    st = opt.state[m.prims.T]
+    assert int(st["step"]) == 3
+    # rows after clone(3) then prune(1): old 0, 2, 3 and the clone of 3 (zero moments)
+    torch.testing.assert_close(st["exp_avg"][:3], before_T["exp_avg"][[0, 2, 3]])
+    assert st["exp_avg"][3].abs().sum() == 0 and st["exp_avg_sq"][3].abs().sum() == 0
+    torch.testing.assert_close(opt.state[m.gaussians.sh]["exp_avg"][: len(kept_gauss)], before_sh[kept_gauss])
+    _check_optimizer_matches(tr)
+    tr.step()  # Adam goes on from step 3
+    assert int(opt.state[net]["step"]) == 4
+
+
+def test_a_control_step_inside_training_keeps_the_optimizer(tiny_door, tmp_path):
+    tr = _trainer(tiny_door, tmp_path, K=6, control_every=2, merge_tau=0.0, clone=False)
+    opt = tr.optimizer
+    net = next(tr.model.deform.parameters())
+    for _ in range(3):  # the control step runs after the second main iteration
+        tr.step()
+    log = [json.loads(line) for line in (tmp_path / "control_log.jsonl").read_text().splitlines()]
+    assert log and tr.model.prims.K < 6
+    assert tr.optimizer is opt and int(opt.state[net]["step"]) == 3

@@ -1,0 +1,68 @@
+"""How much of D-Prism's tracking error is the binding: score a finished run with the adapter's
+binding and with an oracle binding that moves each GT sample with the rigid motion of the
+primitive that best explains its GT track. The oracle reads GT, so it is a ceiling reported
+beside the score, never the score.
+
+    python benchmarks/dprism_binding_ceiling.py --data data/door --run runs/dprism/door [--options JSON]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from dynprim_bench.adapters import TrackQuery, make_method
+from dynprim_bench.harness import TrackingConfig
+from dynprim_bench.metrics import tracking
+from dynprim_bench.sequence import load_sequence
+
+
+def candidate_tracks(poses: np.ndarray, canonical: int, points: np.ndarray, owners: np.ndarray) -> np.ndarray:
+    """Positions [T, N, 3] of points [N, 3] moved with primitive owners[n]'s rigid motion from
+    frame `canonical`; poses [T, K, 4, 4]."""
+    rel = poses[:, owners] @ np.linalg.inv(poses[canonical, owners])[None]
+    return np.einsum("tnij,nj->tni", rel[..., :3, :3], points) + rel[..., :3, 3]
+
+
+def oracle_owners(poses: np.ndarray, canonical: int, points: np.ndarray, gt: np.ndarray, alive: np.ndarray) -> np.ndarray:
+    """For each point, the alive primitive whose motion gives the lowest mean error against its GT track."""
+    best = np.full(len(points), np.inf)
+    owner = np.zeros(len(points), dtype=np.int64)
+    for k in np.nonzero(alive)[0]:
+        err = np.linalg.norm(candidate_tracks(poses, canonical, points, np.full(len(points), k)) - gt, axis=-1).mean(0)
+        better = err < best
+        best[better], owner[better] = err[better], k
+    return owner
+
+
+def scores(pred: np.ndarray, gt: np.ndarray) -> dict:
+    err = tracking.tracking_errors(pred, gt)
+    return {"EPE": tracking.epe(err), "delta_0.05": tracking.delta_3d(err, 0.05), "delta_0.10": tracking.delta_3d(err, 0.10)}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("--data", type=Path, required=True)
+    p.add_argument("--run", type=Path, required=True, help="work folder of a finished dprism run")
+    p.add_argument("--options", type=json.loads, default={}, help="D-Prism options the run was made with (JSON)")
+    p.add_argument("--n-points", type=int, default=TrackingConfig.n_points)
+    args = p.parse_args()
+    seq = load_sequence(args.data)
+    method = make_method("dprism", progress=False, seed=0, **args.options)
+    method.fit(seq, args.run)  # loads the finished run
+    cfg = TrackingConfig(n_points=args.n_points)
+    c = cfg.canonical_index
+    fi, bary = tracking.sample_surface(seq.gt_vertices[c], seq.gt_faces, cfg.n_points, cfg.seed)
+    gt = tracking.points_on_mesh(seq.gt_vertices, seq.gt_faces, fi, bary)
+    query = TrackQuery(gt[c].copy(), float(seq.times[c]), fi, bary, cfg.seed)
+    poses = method._poses(seq.times)
+    rows = {"adapter binding": scores(method.track(query, seq.times), gt),
+            "oracle binding (reads GT)": scores(candidate_tracks(poses, c, gt[c], oracle_owners(poses, c, gt[c], gt, method.alive)), gt)}
+    for name, r in rows.items():
+        print(f"{name:28s} EPE {r['EPE']:.4f}  delta_0.05 {r['delta_0.05']:.4f}  delta_0.10 {r['delta_0.10']:.4f}")
+
+
+if __name__ == "__main__":
+    main()
