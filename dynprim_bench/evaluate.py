@@ -11,6 +11,7 @@ is not overwritten unless overwrite=true.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import platform
@@ -27,7 +28,7 @@ from omegaconf import MISSING, OmegaConf
 
 from . import __version__, plan_view
 from .adapters import available_methods, make_method, method_class
-from .errors import BenchmarkError, UnknownMethodError
+from .errors import BenchmarkError
 from .harness import MeshConfig, RenderConfig, TrackingConfig, evaluate
 from .io import save_figure, write_csv, write_json
 from .names import DEFAULT_REGIME, METRIC_GROUPS, OBJECTS, REGIMES, SCHEMA_VERSION, sequence_name, suggest
@@ -90,17 +91,79 @@ def _methods_in_argv(argv: list[str]) -> set[str]:
     return chosen or {"oracle"}
 
 
+def _option_tree(chosen: set[str]) -> dict:
+    """Every key a user may override, as nested dicts (None = a leaf)."""
+    def tree(obj):
+        if dataclasses.is_dataclass(obj):
+            return {f.name: tree(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+        if isinstance(obj, dict):
+            return {k: tree(v) for k, v in obj.items()}
+        return None
+
+    top = tree(EvaluateConfig())
+    top.pop("defaults")
+    top["hydra"] = "*"
+    methods = {}
+    for name in chosen:
+        try:
+            methods.update(tree(dict(getattr(method_class(name), "default_options", {}))) or {})
+        except BenchmarkError:
+            return {**top, "method": "*"}
+    top["method"] = {"name": None, "seed": None, **methods}
+    return top
+
+
+def check_overrides(argv: list[str], chosen: set[str]) -> None:
+    """Refuse an override whose key does not exist (a typo) with the close name, before Hydra
+    would answer it with a traceback. `+key=` (Hydra's explicit add) and flags pass through."""
+    tree = _option_tree(chosen)
+    for arg in argv:
+        if arg.startswith(("-", "+", "~")) or "=" not in arg:
+            continue
+        key = arg.split("=", 1)[0]
+        node, path = tree, []
+        for part in key.split("."):
+            if node == "*" or node is None and path:
+                break
+            if not isinstance(node, dict) or part not in node:
+                where = ".".join(path) or "evaluate"
+                known = list(node) if isinstance(node, dict) else []
+                raise BenchmarkError(f"unknown option {key!r}{suggest(part, known)} ({where} takes: {', '.join(sorted(known))})")
+            node, path = node[part], path + [part]
+
+
+def validate_config(cfg) -> None:
+    """Values a user types, checked before any method is fitted: one named error each."""
+    from .metrics.geometry import EMD_SOLVERS
+    from .metrics.lpips import BACKBONES
+
+    check_metric_groups(cfg.metrics)
+    choices = {"mesh.variant": (cfg.mesh.variant, ("surface", "dgmesh")),
+               "mesh.emd_solver": (cfg.mesh.emd_solver, ("auto",) + EMD_SOLVERS),
+               "render.split": (cfg.render.split, ("test", "val", "train"))}
+    choices.update({"render.lpips": (b, BACKBONES) for b in cfg.render.lpips})
+    for key, (value, allowed) in choices.items():
+        if value not in allowed:
+            raise BenchmarkError(f"unknown {key} {value!r}{suggest(value, allowed)} ({', '.join(allowed)})")
+    positive = {"tracking.n_points": cfg.tracking.n_points, "mesh.cd_samples": cfg.mesh.cd_samples,
+                "mesh.emd_samples": cfg.mesh.emd_samples, "mesh.emd_stride": cfg.mesh.emd_stride}
+    if cfg.threads is not None:
+        positive["threads"] = cfg.threads
+    for key, value in positive.items():
+        if not isinstance(value, int) or value < 1:
+            raise BenchmarkError(f"{key} must be a positive integer, got {value!r}")
+    if not isinstance(cfg.tracking.canonical_index, int) or cfg.tracking.canonical_index < 0:
+        raise BenchmarkError(f"tracking.canonical_index must be a frame index >= 0, got {cfg.tracking.canonical_index!r}")
+
+
 def versions() -> dict:
     import scipy
     import trimesh
 
     out = {"dynprim_bench": __version__, "python": platform.python_version(), "numpy": np.__version__,
            "scipy": scipy.__version__, "trimesh": trimesh.__version__}
-    try:
-        import torch
-        out["torch"] = torch.__version__
-    except ImportError:
-        pass
+    if "torch" in sys.modules:  # recorded when the run used it; not imported for this
+        out["torch"] = sys.modules["torch"].__version__
     return out
 
 
@@ -159,6 +222,9 @@ def peak_rss_gib() -> float:
 
 def run_one(cfg, method_name: str, obj: str, threads_info: dict | None = None) -> dict:
     seq = load_sequence(Path(cfg.data_dir) / obj)
+    if seq.has_gt and cfg.tracking.canonical_index >= len(seq.times):
+        raise BenchmarkError(f"tracking.canonical_index={cfg.tracking.canonical_index}: {seq.root} has "
+                             f"{len(seq.times)} frames (0-{len(seq.times) - 1})")
     fingerprint = dataset_fingerprint(seq.root)
     out = Path(cfg.results_dir) / method_name / obj
     check_overwrite(out / "metrics.json", fingerprint, bool(cfg.overwrite))
@@ -241,7 +307,7 @@ def fail(message: str) -> None:
 def _main(cfg) -> None:
     method_name = cfg.method.name
     try:
-        check_metric_groups(cfg.metrics)
+        validate_config(cfg)
         objects = resolve_sequences(Path(cfg.data_dir), cfg.object, cfg.camera_path)
         threads_info = configure_threads(cfg.threads)
         print(describe(threads_info))
@@ -257,7 +323,8 @@ def main() -> None:
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before anything imports torch (see threads.py)
     try:
         chosen = _methods_in_argv(sys.argv[1:])
-    except UnknownMethodError as exc:
+        check_overrides(sys.argv[1:], chosen)
+    except BenchmarkError as exc:
         fail(str(exc))
     _register_configs(chosen)
     _main()

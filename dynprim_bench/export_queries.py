@@ -56,6 +56,9 @@ def main(argv=None) -> int:
     except BenchmarkError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        print(f"error: out={cfg.out}: cannot write ({exc.strerror})", file=sys.stderr)
+        return 2
     print(f"{cfg.n_points} query points at t = {seq.times[cfg.canonical_index]:.4f} (seed {cfg.seed}) -> {path}")
     return 0
 

@@ -17,7 +17,6 @@ from tqdm import tqdm
 from .adapters import Method, TrackQuery
 from .errors import BenchmarkError, InconsistentTopologyError, NotApplicable, PredictionError
 from .metrics import geometry, image, tracking
-from .metrics.lpips import load_lpips
 from .names import METRIC_GROUPS, suggest
 from .sequence import Sequence
 
@@ -178,6 +177,8 @@ def score_renders(seq: Sequence, method: Method, cfg: RenderConfig, result: Resu
     if split is None:
         result.not_applicable.update({k: f"the sequence has no {cfg.split} split" for k in keys})
         return
+    from .metrics.lpips import load_lpips  # torch, only when LPIPS is asked for
+
     lpips_models = {}
     for b in cfg.lpips:
         model, why = load_lpips(b, None if cfg.lpips_dir is None else Path(cfg.lpips_dir))

@@ -43,7 +43,14 @@ def load_records(results_dir: Path, data_dir: Path | None = None) -> tuple[list[
     out because its dataset fingerprint does not match data_dir's build."""
     records, dropped = [], []
     for path in sorted(Path(results_dir).glob("*/*/metrics.json")):
-        record = json.loads(path.read_text())
+        try:
+            record = json.loads(path.read_text())
+            record["metrics"], record["method"], record["object"]
+        except json.JSONDecodeError as exc:
+            raise BenchmarkError(f"{path}: not valid JSON ({exc}); rerun that evaluation or delete the file") from None
+        except (KeyError, TypeError):
+            raise BenchmarkError(f"{path}: not a metrics.json written by dynprim_bench.evaluate "
+                                 "(needs method, object and metrics)") from None
         record["_path"] = str(path)
         seq = record.get("sequence", {})
         if data_dir is not None:

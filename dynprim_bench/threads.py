@@ -11,6 +11,7 @@ the OpenMP runtime starts, i.e. before torch is imported).
 from __future__ import annotations
 
 import os
+import sys
 
 _CHOSEN: dict | None = None
 
@@ -35,10 +36,9 @@ def configure_threads(requested: int | None = None) -> dict:
         n, source = int(env), "OMP_NUM_THREADS"
     else:
         n, source = available_cores(), "available cores"
-    os.environ["OMP_NUM_THREADS"] = str(n)
-    import torch
-
-    torch.set_num_threads(n)
+    os.environ["OMP_NUM_THREADS"] = str(n)  # torch reads it when it is imported later
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(n)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
     _CHOSEN = {"threads": n, "source": source, "available_cores": available_cores(),
                "omp_wait_policy": os.environ["OMP_WAIT_POLICY"], "load_average_1min_at_start": round(load, 2)}
@@ -46,10 +46,8 @@ def configure_threads(requested: int | None = None) -> dict:
 
 
 def describe(info: dict) -> str:
-    busy = info["load_average_1min_at_start"] >= 0.5 * info["available_cores"]
-    note = (f"; load average {info['load_average_1min_at_start']:.1f} on {info['available_cores']} cores: another "
-            "process is running, so timings will be slower (the numbers do not change)") if busy else ""
-    return f"threads: {info['threads']} ({info['source']}, OMP_WAIT_POLICY={info['omp_wait_policy']}){note}"
+    return (f"threads: {info['threads']} ({info['source']}, OMP_WAIT_POLICY={info['omp_wait_policy']}; "
+            f"load average at start {info['load_average_1min_at_start']:.1f} on {info['available_cores']} cores)")
 
 
 def chosen() -> dict | None:

@@ -236,3 +236,31 @@ def test_plan_view_marks_the_moving_part_and_names_a_missing_mesh(tiny_door, tmp
     assert plan_view.main(["--data", str(tiny_door), "--meshes", str(meshes), "--frames", "0,3",
                            "--out", str(tmp_path / "x.png")]) == 2  # mesh_003.ply is missing
     assert not (tmp_path / "x.png").exists()
+
+
+def test_resolving_static_imports_no_model_code():
+    code = ("import sys; from dynprim_bench import evaluate; evaluate._register_configs({'static'}); "
+            "from dynprim_bench.adapters import make_method; make_method('static'); "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('method', 'torch')))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
+
+
+def test_threads_follow_omp_num_threads_and_are_recorded(monkeypatch):
+    import torch
+
+    from dynprim_bench import threads
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    before = torch.get_num_threads()
+    try:
+        info = threads.configure_threads()
+        assert info["threads"] == 1 and info["source"] == "OMP_NUM_THREADS" and torch.get_num_threads() == 1
+        info = threads.configure_threads(2)
+        assert info["threads"] == 2 and info["source"] == "threads=" and torch.get_num_threads() == 2
+        monkeypatch.delenv("OMP_NUM_THREADS")
+        info = threads.configure_threads()
+        assert info["source"] == "available cores" and info["threads"] == threads.available_cores()
+        assert "threads: " in threads.describe(info) and info["omp_wait_policy"]
+    finally:
+        torch.set_num_threads(before)

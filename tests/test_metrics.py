@@ -179,3 +179,25 @@ def test_a_compiled_part_that_does_not_build_is_named_and_left_to_the_fallback(t
     module, reason = build_extension("dynprim_broken_test", source, "test part", "using the fallback")
     assert module is None and reason
     assert "note: test part unavailable (" in capsys.readouterr().out
+
+
+def test_a_stale_build_lock_from_a_dead_process_is_removed_and_a_live_one_kept(tmp_path, capsys):
+    import os
+    import subprocess
+    import sys
+
+    from dynprim_bench.compiled import clear_stale_lock, lock_holders
+    lock = tmp_path / "lock"
+    # a process that takes the lock the way torch's FileBaton does, then dies without releasing it
+    subprocess.run([sys.executable, "-c", f"import os; os.open({str(lock)!r}, os.O_CREAT | os.O_EXCL); os._exit(1)"], check=False)
+    assert lock.is_file() and lock_holders(lock) == []
+    note = clear_stale_lock(lock)
+    assert note and "stale build lock" in note and "no live process holds it" in note and not lock.exists()
+    assert "stale build lock" in capsys.readouterr().out
+    fd = os.open(lock, os.O_CREAT | os.O_EXCL)  # held by a live process (this one): a build in progress
+    try:
+        assert lock_holders(lock) == [os.getpid()]
+        assert clear_stale_lock(lock) is None and lock.exists()
+    finally:
+        os.close(fd)
+    assert clear_stale_lock(tmp_path / "absent") is None
