@@ -24,7 +24,7 @@ class Oracle(Method):
     def meshes(self, times):
         return self.seq.gt_vertices[self._index(times)], self.seq.gt_faces
 
-    def render(self, c2w, K, width, height, time):
+    def render(self, c2w, intrinsics, width, height, time):
         for split in self.seq.splits.values():  # the GT image of this exact camera, if any
             for i in range(len(split)):
                 if abs(split.times[i] - time) < 1e-6 and np.allclose(split.c2w[i], c2w) and split.width == width:

@@ -58,8 +58,9 @@ class Method:
         """A consistent mesh sequence: vertices [T, V, 3] and shared faces [F, 3]."""
         raise NotApplicable(f"{self.name} gives no mesh sequence")
 
-    def render(self, c2w: np.ndarray, K: np.ndarray, width: int, height: int, time: float) -> np.ndarray:
-        """RGB [H, W, 3] in [0, 1] on a white background for an OpenGL c2w [4, 4] and K [3, 3]."""
+    def render(self, c2w: np.ndarray, intrinsics: np.ndarray, width: int, height: int, time: float) -> np.ndarray:
+        """RGB [H, W, 3] in [0, 1] on a white background for an OpenGL c2w [4, 4] and pinhole
+        intrinsics [3, 3] (pixels)."""
         raise NotApplicable(f"{self.name} does not render images")
 
     def info(self) -> dict:

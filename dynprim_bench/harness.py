@@ -189,7 +189,7 @@ def score_renders(seq: Sequence, method: Method, cfg: RenderConfig, result: Resu
     scores = {k: [] for k in ["PSNR", "SSIM"] + [f"LPIPS_{b}" for b in lpips_models]}
     for i in tqdm(range(len(split)), desc="render", disable=not progress, leave=False):
         try:
-            pred = method.render(split.c2w[i].copy(), split.K.copy(), split.width, split.height, float(split.times[i]))
+            pred = method.render(split.c2w[i].copy(), split.intrinsics.copy(), split.width, split.height, float(split.times[i]))
         except NotApplicable as exc:
             result.not_applicable.update({k: str(exc) for k in scores})
             return

@@ -24,14 +24,14 @@ TIME_TOL = 1e-6
 
 @dataclass
 class Split:
-    """One split's cameras: OpenGL c2w [N, 4, 4], shared intrinsics K [3, 3], times [N]."""
+    """One split's cameras: OpenGL c2w [N, 4, 4], shared pinhole intrinsics [3, 3] (pixels), times [N]."""
 
     name: str
     root: Path
     file_paths: list[str]
     times: np.ndarray
     c2w: np.ndarray
-    K: np.ndarray
+    intrinsics: np.ndarray
     width: int
     height: int
 

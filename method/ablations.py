@@ -58,7 +58,7 @@ def _row(label: str, rec: dict | None, paper: dict | None = None) -> str:
         return f"| {label} | " + " | ".join(["not run"] * (len(COLUMNS) + 3)) + " |"
     m, info = rec["metrics"], rec.get("method_info", {})
     cells = [f"{m[c]:.4g}" if m.get(c) is not None else "n/a" for c in COLUMNS]
-    counts = f"{info.get('config', {}).get('model', {}).get('K', '?')} -> {info.get('n_primitives', '?')}"
+    counts = f"{info.get('config', {}).get('model', {}).get('n_primitives', '?')} -> {info.get('n_primitives', '?')}"
     paper_cells = ", ".join(f"{k} {v}" for k, v in (paper or {}).items()) or "-"
     return f"| {label} | " + " | ".join(cells) + f" | {counts} | {rec['seconds']['fit']:.0f} | {paper_cells} |"
 

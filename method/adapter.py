@@ -1,7 +1,7 @@
 """D-Prism behind the benchmark's method interface (`method=dprism`).
 
     python -m dynprim_bench.evaluate method=dprism object=door [method.preset=cpu|paper]
-        [method.train.main_iters=...] [method.model.K=...]
+        [method.train.main_iters=...] [method.model.n_primitives=...]
 
 fit() trains (resuming from the work folder's checkpoint, or loading a finished run with the same
 configuration), then writes the run outputs. Tracking binds each canonical query point to its
@@ -93,7 +93,7 @@ class DPrismMethod(Method):
             from generators.writers import write_rgba
             sp = seq.splits["test"]
             for i in range(len(sp)):
-                rgb = self.render_at(sp.c2w[i], sp.K, sp.width, sp.height, float(sp.times[i]), native=True)
+                rgb = self.render_at(sp.c2w[i], sp.intrinsics, sp.width, sp.height, float(sp.times[i]), native=True)
                 rgba = np.concatenate([np.round(rgb * 255), np.full(rgb.shape[:2] + (1,), 255)], -1).astype(np.uint8)
                 write_rgba(rgba, out / "renders" / f"test_{i:03d}.png")
 
@@ -124,9 +124,9 @@ class DPrismMethod(Method):
         return export.mesh_sequence(self.model, times, self.alive)
 
     @torch.no_grad()
-    def render_at(self, c2w, K, width, height, time, native=False) -> np.ndarray:
+    def render_at(self, c2w, intrinsics, width, height, time, native=False) -> np.ndarray:
         scale = self.pixel_scale * self.seq.splits["train"].width / width
-        cam = Camera.from_gl(c2w, K, width, height, scale)
+        cam = Camera.from_gl(c2w, intrinsics, width, height, scale)
         bg = torch.full((3,), float(self.cfg.train.background))
         out = self.model.render(cam, time, bg, refine=True, backend=self.trainer.backend, with_mask=False)
         img = out["rgb"].clamp(0, 1)
@@ -135,8 +135,8 @@ class DPrismMethod(Method):
                                 align_corners=False, antialias=True)[0].permute(1, 2, 0)
         return img.numpy().astype(np.float64)
 
-    def render(self, c2w, K, width, height, time):
-        return self.render_at(c2w, K, width, height, time)
+    def render(self, c2w, intrinsics, width, height, time):
+        return self.render_at(c2w, intrinsics, width, height, time)
 
     def info(self) -> dict:
         return {"preset": self.cfg.preset, "config": self.cfg.to_dict(), "train": self.train_info,

@@ -16,7 +16,7 @@ PAPER_OBJECTS = {
 
 @dataclass
 class ModelConfig:
-    K: int = 20  # initial primitive count
+    n_primitives: int = 20  # initial primitive count (the paper's K)
     n_gs: int = 10_000  # Gaussians bound to each primitive
     s_scene: float = 0.2  # multiplies the initial primitive scales
     ico_level: int = 2  # icosphere subdivisions of each primitive mesh (2: 162 vertices, 320 faces)
@@ -122,10 +122,10 @@ def preset(name: str, object_name: str | None = None) -> DPrismConfig:
     low resolution with few Gaussians and iterations (a few minutes per object on 2 cores)."""
     K, n_gs, s_scene = PAPER_OBJECTS.get(object_name or "", PAPER_OBJECTS["dnerf"])
     if name == "paper":
-        return DPrismConfig("paper", ModelConfig(K=K, n_gs=n_gs, s_scene=s_scene, gs_neighbours="shape"), LossConfig(),
+        return DPrismConfig("paper", ModelConfig(n_primitives=K, n_gs=n_gs, s_scene=s_scene, gs_neighbours="shape"), LossConfig(),
                             TrainConfig(), ControlConfig())
     if name == "cpu":
-        model = ModelConfig(K=K, n_gs=120, s_scene=s_scene, ico_level=1, sh_degree=1, net_width=128, gs_neighbours="shape")
+        model = ModelConfig(n_primitives=K, n_gs=120, s_scene=s_scene, ico_level=1, sh_degree=1, net_width=128, gs_neighbours="shape")
         # A short schedule needs faster rates; opacities move 10x slower than shapes so that
         # primitives settle before the mask and parsimony losses fade them, and L_vol acts only
         # during the warm-up ("early in optimisation").
@@ -146,7 +146,7 @@ def default_preset() -> str:
 
 
 def apply_overrides(cfg: DPrismConfig, overrides: dict) -> DPrismConfig:
-    """Nested overrides like {"train": {"main_iters": 100}, "model": {"K": 8}}; unknown keys raise."""
+    """Nested overrides like {"train": {"main_iters": 100}, "model": {"n_primitives": 8}}; unknown keys raise."""
     out = cfg
     for section, values in overrides.items():
         if section == "preset":

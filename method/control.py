@@ -106,8 +106,8 @@ class AdaptiveControl:
             return []
         mean = self.grad_accum / self.grad_count
         prim = model.gaussians.primitive
-        high = torch.zeros(model.prims.K).index_add_(0, prim, (mean > self.cfg.tau_g).float())
-        total = torch.zeros(model.prims.K).index_add_(0, prim, torch.ones_like(mean))
+        high = torch.zeros(model.prims.n_primitives).index_add_(0, prim, (mean > self.cfg.tau_g).float())
+        total = torch.zeros(model.prims.n_primitives).index_add_(0, prim, torch.ones_like(mean))
         return torch.nonzero(high / total.clamp_min(1) > self.cfg.tau_p).flatten().tolist()
 
     def step(self, model, optimizer, iteration: int) -> bool:
@@ -116,19 +116,19 @@ class AdaptiveControl:
         changed, fresh = False, range(0)
         with torch.no_grad():
             if cfg.clone:
-                cands = self.clone_candidates(model)[: max(cfg.max_primitives - model.prims.K, 0)]
+                cands = self.clone_candidates(model)[: max(cfg.max_primitives - model.prims.n_primitives, 0)]
                 if cands:
                     shrink = [bool(model.prims.scale[k].max() > cfg.clone_max_scale * self.scene_extent) for k in cands]
                     self.clone(model, optimizer, cands, shrink, iteration)
-                    fresh = range(model.prims.K - len(cands), model.prims.K)
+                    fresh = range(model.prims.n_primitives - len(cands), model.prims.n_primitives)
                     self._record(model, iteration, "clone", cands, shrunk=[k for k, s in zip(cands, shrink) if s])
                     changed = True
-            if cfg.merge and model.prims.K > 1:
+            if cfg.merge and model.prims.n_primitives > 1:
                 merged = self.merge(model, optimizer, iteration, fresh)
                 if merged:
                     self._record(model, iteration, "merge", merged)
                     changed = True
-            if cfg.prune and model.prims.K > 1:
+            if cfg.prune and model.prims.n_primitives > 1:
                 pruned = self.prune(model, optimizer, iteration)
                 if pruned:
                     self._record(model, iteration, "prune", pruned)
@@ -138,7 +138,7 @@ class AdaptiveControl:
 
     @torch.no_grad()
     def clone(self, model, optimizer, prims: list[int], shrink: list[bool], iteration: int = 0) -> None:
-        K = model.prims.K
+        K = model.prims.n_primitives
         remap(model, optimizer, list(range(K)) + list(prims), fresh=[False] * K + [True] * len(prims), seed=iteration)
         for j, (k, s) in enumerate(zip(prims, shrink)):
             if s:  # halve the largest axis of both the original and its clone
@@ -174,7 +174,7 @@ class AdaptiveControl:
             # back to canonical space with the inverse network (observation -> canonical)
             back = model.inverse_offset(T_obs[None], t_ref)[0] if model.cfg.deform else posed.dT[largest]
             new_T[largest] = T_obs - back
-        keep = [k for k in range(model.prims.K) if k not in drop]
+        keep = [k for k in range(model.prims.n_primitives) if k not in drop]
         for k, T in new_T.items():
             model.prims.T.data[k] = T
         remap(model, optimizer, keep, fresh=[False] * len(keep), seed=iteration)
@@ -189,12 +189,12 @@ class AdaptiveControl:
             low[int(model.prims.opacity.argmax())] = False
         removed = np.nonzero(low)[0].tolist()
         if removed:
-            remap(model, optimizer, [k for k in range(model.prims.K) if not low[k]],
+            remap(model, optimizer, [k for k in range(model.prims.n_primitives) if not low[k]],
                   fresh=[False] * int((~low).sum()), seed=iteration)
         return removed
 
     def _record(self, model, iteration: int, op: str, prims, **extra) -> None:
-        entry = {"iteration": iteration, "op": op, "primitives": prims, "K_after": model.prims.K, **extra}
+        entry = {"iteration": iteration, "op": op, "primitives": prims, "K_after": model.prims.n_primitives, **extra}
         self.log.append(entry)
         if self.log_path is not None:
             with open(self.log_path, "a") as f:
@@ -275,7 +275,7 @@ def remap(model, optimizer, source: list[int], fresh: list[bool], seed: int = 0)
             for name in PER_FRAME_PARAMS:
                 param = getattr(model, name)
                 _resize_param(optimizer, param, param.data[:, src].clone(), prim_rows, dim=1)
-    model.cfg.K = p.K
+    model.cfg.n_primitives = p.n_primitives
 
 
 def _neighbours(g, p, on_shape: bool) -> torch.Tensor:

@@ -46,7 +46,7 @@ class TrainingData:
             rgba = np.asarray(image, dtype=np.float32) / 255.0
             images.append(rgba[..., :3] * rgba[..., 3:] + (1 - rgba[..., 3:]))
             masks.append(rgba[..., 3])
-            K = sp.K.copy()
+            K = sp.intrinsics.copy()
             if boxes is not None:
                 K[0, 2] -= boxes[i][0]
                 K[1, 2] -= boxes[i][1]

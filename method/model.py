@@ -34,14 +34,14 @@ class DPrism(nn.Module):
             raise ValueError(f"unknown D-Prism model.rotation {cfg.rotation!r} (add or left)")
         if cfg.gs_neighbours not in ("sphere", "shape"):
             raise ValueError(f"unknown D-Prism model.gs_neighbours {cfg.gs_neighbours!r} (sphere or shape)")
-        self.prims = Primitives.random_init(cfg.K, motion_range, cfg.s_scene, rng, cfg.ico_level)
-        self.gaussians = BoundGaussians(self.prims.faces, cfg.n_gs, cfg.K, cfg.sh_degree, rng, self.prims.ico_vertices)
+        self.prims = Primitives.random_init(cfg.n_primitives, motion_range, cfg.s_scene, rng, cfg.ico_level)
+        self.gaussians = BoundGaussians(self.prims.faces, cfg.n_gs, cfg.n_primitives, cfg.sh_degree, rng, self.prims.ico_vertices)
         self.deform = DeformNetwork(cfg.net_depth, cfg.net_width, cfg.k_pos, cfg.k_time)
         self.inverse = DeformNetwork(cfg.net_depth, cfg.net_width, cfg.k_pos, cfg.k_time)
         self.n_frames = n_frames
         if not cfg.deform:
-            self.frame_dT = nn.Parameter(torch.zeros(n_frames, cfg.K, 3))
-            self.frame_dR = nn.Parameter(torch.zeros(n_frames, cfg.K, 6))
+            self.frame_dT = nn.Parameter(torch.zeros(n_frames, cfg.n_primitives, 3))
+            self.frame_dR = nn.Parameter(torch.zeros(n_frames, cfg.n_primitives, 6))
 
     def frame_index(self, t: float) -> int:
         return int(round(float(t) * (self.n_frames - 1)))
@@ -85,7 +85,7 @@ class DPrism(nn.Module):
     def primitive_poses(self, t: float) -> torch.Tensor:
         """Rigid primitive-to-world poses [K, 4, 4] at t."""
         posed = self.pose(t)
-        M = torch.eye(4).repeat(self.prims.K, 1, 1)
+        M = torch.eye(4).repeat(self.prims.n_primitives, 1, 1)
         M[:, :3, :3] = rotation_6d_to_matrix(posed.rot6d)
         M[:, :3, 3] = posed.T
         return M

@@ -102,7 +102,7 @@ class Primitives(nn.Module):
         return cls(torch.tensor(T), torch.tensor(scale), rot, torch.tensor(e), torch.full((K,), 0.9), ico_level, s_scene)
 
     @property
-    def K(self) -> int:
+    def n_primitives(self) -> int:
         return self.T.shape[0]
 
     @property

@@ -124,7 +124,7 @@ class Trainer:
             L["smooth"] = cfg.loss.smooth * losses.loss_smooth(dTs, rots)
             if stage == "main" and main_progress < cfg.loss.trans_until:
                 L["trans"] = cfg.loss.trans * losses.loss_trans(posed.dT)
-            if cfg.loss.rigid > 0 and m.prims.K > 1:
+            if cfg.loss.rigid > 0 and m.prims.n_primitives > 1:
                 t_b = float(d.times[self.rng.integers(len(d.times))])
                 T_b, rot_b, _ = m.pose_params(t_b)
                 idx, w = losses.rigid_neighbours(m.prims.T, cfg.loss.rigid_k)
@@ -234,7 +234,7 @@ class Trainer:
         while self.iteration < self.total:
             record = self.step()
             if self.iteration % self.cfg.train.log_every == 0 or self.iteration == self.total:
-                record["K"] = self.model.prims.K
+                record["K"] = self.model.prims.n_primitives
                 self.history.append(record)
                 bar.set_postfix(stage=record["stage"], loss=f"{record['total']:.4f}", K=record["K"])
             self.seconds = seconds0 + time.perf_counter() - start
@@ -243,4 +243,4 @@ class Trainer:
             bar.update()
         bar.close()
         return {"iterations": self.iteration, "seconds": round(self.seconds, 2), "resumed": resumed,
-                "seconds_per_iteration": round(self.seconds / max(self.iteration, 1), 4), "K_final": self.model.prims.K}
+                "seconds_per_iteration": round(self.seconds / max(self.iteration, 1), 4), "K_final": self.model.prims.n_primitives}

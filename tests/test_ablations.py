@@ -6,7 +6,7 @@ from method.ablations import table
 def _metrics(path, **metrics):
     path.mkdir(parents=True)
     record = {"metrics": metrics, "seconds": {"fit": 12.0},
-              "method_info": {"n_primitives": 7, "config": {"model": {"K": 10}}}}
+              "method_info": {"n_primitives": 7, "config": {"model": {"n_primitives": 10}}}}
     (path / "metrics.json").write_text(json.dumps(record))
 
 

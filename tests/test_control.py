@@ -14,7 +14,7 @@ from method.train import Trainer
 def _trainer(seq_root, run_dir, K=6, iters=(2, 6, 0), control_every=0, **control):
     from dynprim_bench.sequence import load_sequence
     cfg = apply_overrides(preset("cpu", "door"), {
-        "model": {"n_gs": 20, "K": K},
+        "model": {"n_gs": 20, "n_primitives": K},
         "train": {"resolution": 32, "warmup_iters": iters[0], "main_iters": iters[1], "refine_iters": iters[2],
                   "ckpt_every": 1000, "control_every": control_every},
         "control": control})
@@ -36,7 +36,7 @@ def _check_optimizer_matches(tr):
             st = tr.optimizer.state.get(p)
             if st:
                 assert st["exp_avg"].shape == p.shape and st["exp_avg_sq"].shape == p.shape, group["name"]
-    g, K = tr.model.gaussians, tr.model.prims.K
+    g, K = tr.model.gaussians, tr.model.prims.n_primitives
     assert int(g.primitive.max()) == K - 1 and len(g.face) == len(g.sh) == len(g.bary_logits) == len(g)
     assert (g.primitive[g.neighbours] == g.primitive[:, None]).all()  # neighbours stay on their primitive
 
@@ -65,10 +65,10 @@ def test_overlap_of_identical_and_disjoint_primitives():
 def test_clone_adds_a_primitive_with_its_own_gaussians(tiny_door, tmp_path):
     tr = _trainer(tiny_door, tmp_path)
     _step_once(tr)
-    ctrl, K, N = tr.controller, tr.model.prims.K, len(tr.model.gaussians)
+    ctrl, K, N = tr.controller, tr.model.prims.n_primitives, len(tr.model.gaussians)
     before = {n: getattr(tr.model.prims, n).data[2].clone() for n in ("T", "log_scale", "rot6d")}
     ctrl.clone(tr.model, tr.optimizer, [2], [False])
-    assert tr.model.prims.K == K + 1 and len(tr.model.gaussians) == N + 20
+    assert tr.model.prims.n_primitives == K + 1 and len(tr.model.gaussians) == N + 20
     for n, v in before.items():
         torch.testing.assert_close(getattr(tr.model.prims, n).data[K], v)  # identical, in place
     assert (tr.model.gaussians.primitive == K).sum() == 20
@@ -85,7 +85,7 @@ def test_training_feeds_gaussian_gradients_to_the_clone_rule(tiny_door, tmp_path
     ctrl = tr.controller
     assert ctrl.grad_count == 3 and ctrl.grad_accum.shape == (len(tr.model.gaussians),)
     assert ctrl.grad_accum.max() > 0
-    assert ctrl.clone_candidates(tr.model) == list(range(tr.model.prims.K))  # tau_g = 0: every primitive
+    assert ctrl.clone_candidates(tr.model) == list(range(tr.model.prims.n_primitives))  # tau_g = 0: every primitive
     ctrl.cfg.tau_g = float("inf")
     assert ctrl.clone_candidates(tr.model) == []
 
@@ -98,7 +98,7 @@ def test_a_fresh_clone_is_not_merged_back_into_its_source_at_the_same_step(tiny_
     assert log[0]["op"] == "clone" and log[0]["primitives"] == list(range(6)) and log[0]["K_after"] == 12
     merges = [g for e in log if e["op"] == "merge" for g in e["primitives"]]
     assert all(k < 6 for g in merges for k in g)  # at tau_o = 0 only the six sources group together
-    assert tr.model.prims.K == 12 - sum(len(g) - 1 for g in merges)
+    assert tr.model.prims.n_primitives == 12 - sum(len(g) - 1 for g in merges)
 
 
 def test_merge_takes_volume_weighted_T_and_the_largest_attributes(tiny_door, tmp_path):
@@ -120,7 +120,7 @@ def test_merge_takes_volume_weighted_T_and_the_largest_attributes(tiny_door, tmp
     expected_T = (vol[0] * np.array([0.0, 0, 0]) + vol[1] * np.array([0.1, 0, 0])) / (vol[0] + vol[1])
     groups = tr.controller.merge(tr.model, tr.optimizer)
     assert groups == [[0, 1]]
-    assert tr.model.prims.K == 2
+    assert tr.model.prims.n_primitives == 2
     # with zero offsets, canonical T = observation T
     np.testing.assert_allclose(tr.model.prims.T.data[0].numpy(), expected_T, atol=1e-6)
     assert expected_T[0] == pytest.approx(0.05)
@@ -140,7 +140,7 @@ def test_prune_removes_transparent_primitives(tiny_door, tmp_path):
         tr.model.prims.opacity_raw.data[1] = -5.0  # opacity 0.007
         tr.model.prims.log_scale.data[:] = np.log(0.2)
     assert tr.controller.prune(tr.model, tr.optimizer) == [1]
-    assert tr.model.prims.K == 3
+    assert tr.model.prims.n_primitives == 3
     _check_optimizer_matches(tr)
 
 
@@ -196,5 +196,5 @@ def test_a_control_step_inside_training_keeps_the_optimizer(tiny_door, tmp_path)
     for _ in range(3):  # the control step runs after the second main iteration
         tr.step()
     log = [json.loads(line) for line in (tmp_path / "control_log.jsonl").read_text().splitlines()]
-    assert log and tr.model.prims.K < 6
+    assert log and tr.model.prims.n_primitives < 6
     assert tr.optimizer is opt and int(opt.state[net]["step"]) == 3

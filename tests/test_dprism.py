@@ -132,7 +132,7 @@ def test_rotation_offsets_compose_as_configured(tiny_door, rotation):
     from dynprim_bench.sequence import load_sequence
     from method.model import IDENTITY_6D, DPrism
     seq = load_sequence(tiny_door)
-    cfg = replace(preset("cpu", "door").model, K=3, rotation=rotation)
+    cfg = replace(preset("cpu", "door").model, n_primitives=3, rotation=rotation)
     model = DPrism(cfg, seq.motion_range, len(seq.times), np.random.default_rng(0))
     R0 = rotation_6d_to_matrix(model.prims.rot6d)
     torch.testing.assert_close(rotation_6d_to_matrix(model.posed_rotation(torch.zeros(3, 6))), R0)
@@ -305,7 +305,7 @@ def test_gsplat_matches_torch():  # pragma: no cover - runs only where CUDA exis
 
 def _tiny_trainer(seq_root, run_dir, iters=(5, 15, 0), **train):
     from dynprim_bench.sequence import load_sequence
-    cfg = apply_overrides(preset("cpu", "door"), {"model": {"n_gs": 30, "K": 6}, "train": {
+    cfg = apply_overrides(preset("cpu", "door"), {"model": {"n_gs": 30, "n_primitives": 6}, "train": {
         "resolution": 32, "warmup_iters": iters[0], "main_iters": iters[1], "refine_iters": iters[2],
         "ckpt_every": 5, "control_every": 0, **train}})
     data = TrainingData.from_sequence(load_sequence(seq_root), cfg.train.resolution, crop=cfg.train.crop)

@@ -27,7 +27,7 @@ def test_sequence_loads_with_gt(tiny_door):
     seq = load_sequence(tiny_door)
     assert seq.gt_vertices.shape[0] == 8 and seq.gt_faces.shape[1] == 3
     assert seq.part_names == ["frame", "leaf"] and len(seq.part_labels) == seq.gt_vertices.shape[1]
-    assert len(seq.splits["test"]) == 2 and seq.splits["train"].K[0, 0] > 0
+    assert len(seq.splits["test"]) == 2 and seq.splits["train"].intrinsics[0, 0] > 0
     assert seq.splits["train"].rgba(0).shape == (64, 64, 4)
 
 
