@@ -17,6 +17,10 @@ $(VENV)/.installed: pyproject.toml
 	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libegl1 libgl1-mesa-dri libgles2 >/dev/null; \
 	  else echo "warning: libEGL not found; rendering needs libegl1 + libgl1-mesa-dri (or OSMesa, see README)"; fi; \
 	fi
+	@# The viewer's browser test drives Debian's chromium (skipped with a reason where it is absent).
+	@if ! command -v chromium >/dev/null && [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null || echo "warning: chromium not installed; the browser test will be skipped"; \
+	fi
 	@# torch first and explicitly: a bare `torch` requirement would pull a multi-GB CUDA build.
 	@$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/pip install -q torch==2.13.0
 	$(BIN)/pip install -q -e '.[dev]'

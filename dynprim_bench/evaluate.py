@@ -261,6 +261,10 @@ def run_one(cfg, method_name: str, obj: str, threads_info: dict | None = None) -
         table = pd.DataFrame({"frame": np.arange(len(seq.times)), "time": seq.times, **result.per_frame})
         write_csv(table, out / "per_frame.csv")
         _plot_per_frame(table, f"{method_name} on {obj}", out / "per_frame.png")
+    if result.point_errors is not None:
+        from .io import atomic_write
+
+        atomic_write(out / "per_point_errors.npz", lambda p: np.savez_compressed(open(p, "wb"), **result.point_errors))
     if result.meshes is not None and result.metrics.get("CD_d_1e-3") is not None:
         _plan_view(seq, *result.meshes, f"{method_name} on {obj}", out / "plan_view.png")
     return record

@@ -26,6 +26,7 @@ class TrackingConfig:
     n_points: int = 50_000  # surface samples on the canonical GT mesh
     canonical_index: int = 0  # GT timestamp that defines the canonical samples
     seed: int = 0  # sampling seed (fixed: the same points for every method)
+    save_errors: bool = False  # keep each (time, point) error for the viewer (per_point_errors.npz)
 
 
 @dataclass
@@ -54,6 +55,7 @@ class Result:
     extra: dict = field(default_factory=dict)
     seconds: dict = field(default_factory=dict)
     meshes: tuple | None = None  # (vertices [T, V, 3], faces [F, 3]) as scored, for figures; not written
+    point_errors: dict | None = None  # face_index [N], barycentric [N, 3], errors [T, N] (tracking.save_errors)
 
 
 def check_prediction(arr, shape: tuple, what: str, method: str) -> np.ndarray:
@@ -89,6 +91,8 @@ def score_tracking(seq: Sequence, method: Method, cfg: TrackingConfig, result: R
     result.metrics.update({"EPE": tracking.epe(err), "delta_0.05": tracking.delta_3d(err, 0.05),
                            "delta_0.10": tracking.delta_3d(err, 0.10)})
     result.per_frame["EPE"] = tracking.per_frame_epe(err)
+    if cfg.save_errors:
+        result.point_errors = {"face_index": fi, "barycentric": bary, "errors": err.astype(np.float16)}
     if seq.part_labels is not None:
         parts = seq.part_labels[seq.gt_faces[fi, 0]]
         per_part = tracking.per_part_epe(err, parts, seq.n_parts)

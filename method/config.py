@@ -33,6 +33,7 @@ class ModelConfig:
     # behaviour, the default here so that runs made before the option existed still load).
     gs_neighbours: str = "sphere"
     gs_neighbours_every: int = 10
+    canonical_time: float | None = None  # EXPERIMENT: offsets are D(T, t) - D(T, canonical_time)
 
 
 @dataclass
@@ -52,6 +53,7 @@ class LossConfig:
     rigid: float = 0.0  # ours: L_rigid (losses.loss_rigid) between each primitive and its canonical neighbours
     rigid_k: int = 4
     rigid_eps: float = 0.0
+    smooth_stencil: str = "clamp"  # EXPERIMENT: "inside" keeps L_smooth's three frames inside [0, 1]
     trans_until: float = 0.3  # L_trans is applied during this fraction of the main stage ("early")
     vol_until: float = 1.0  # L_vol is applied during warm-up and this fraction of the main stage
     over_points: int = 64  # points sampled inside each primitive for L_over

@@ -117,7 +117,11 @@ class Trainer:
                                                          rotation_6d_to_matrix(posed.rot6d), m.prims.e, m.prims.scale, m.prims.opacity)
         if stage != "warmup":
             dt = 1.0 / max(len(d.times) - 1, 1)
-            ts = [min(max(t + k * dt, 0.0), 1.0) for k in (-1, 0, 1)]
+            if cfg.loss.smooth_stencil == "inside":  # three in-range frames: a true second difference at the ends
+                c = min(max(t, dt), 1.0 - dt)
+                ts = [c - dt, c, c + dt]
+            else:
+                ts = [min(max(t + k * dt, 0.0), 1.0) for k in (-1, 0, 1)]
             offs = [m.offsets(x) if x != t else (posed.dT, m.rotation_offset(posed.rot6d)) for x in ts]
             dTs = torch.stack([o[0] for o in offs])
             rots = torch.stack([m.posed_rotation(o[1]) for o in offs])
