@@ -34,6 +34,7 @@ class ModelConfig:
     gs_neighbours: str = "sphere"
     gs_neighbours_every: int = 10
     canonical_time: float | None = None  # EXPERIMENT: offsets are D(T, t) - D(T, canonical_time)
+    detach_input: bool = False  # EXPERIMENT: the network sees T without gradient (Deformable 3DGS)
 
 
 @dataclass
@@ -71,6 +72,7 @@ class TrainConfig:
     lr_primitive: float = 1e-3
     lr_opacity_scale: float = 1.0  # opacity lr = lr_primitive x this (ours; < 1 lets shapes settle first)
     lr_deform: float = 8e-4
+    lr_deform_final: float | None = None  # EXPERIMENT: log-linear decay to this over the main stage (Deformable 3DGS)
     lr_sh: float = 2.5e-3
     lr_gaussian: float = 1e-3  # refinement-only Gaussian parameters (before the x0.01 below)
     refine_lr_scale: float = 0.01

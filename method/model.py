@@ -51,9 +51,10 @@ class DPrism(nn.Module):
         if not self.cfg.deform:
             i = min(max(self.frame_index(t), 0), self.n_frames - 1)
             return self.frame_dT[i], self.frame_dR[i]
-        dT, dR = self.deform(self.prims.T, torch.tensor(float(t)))
+        T = self.prims.T.detach() if self.cfg.detach_input else self.prims.T
+        dT, dR = self.deform(T, torch.tensor(float(t)))
         if self.cfg.canonical_time is not None:  # the canonical state is the state at canonical_time
-            dT0, dR0 = self.deform(self.prims.T, torch.tensor(float(self.cfg.canonical_time)))
+            dT0, dR0 = self.deform(T, torch.tensor(float(self.cfg.canonical_time)))
             dT, dR = dT - dT0, dR - dR0
         return dT, dR
 
