@@ -48,7 +48,7 @@ def fit_network(model, times, target: torch.Tensor, steps: int, seed: int = 0) -
             for group in opt.param_groups:
                 group["lr"] = 1e-4
         i = int(rng.integers(len(times)))
-        T, rot6d, _ = model.pose_params(float(times[i]))
+        T, rot6d, _, _ = model.pose_params(float(times[i]))
         loss = (T - target[i, :, :3, 3]).abs().mean() + (rotation_6d_to_matrix(rot6d) - target[i, :, :3, :3]).abs().mean()
         opt.zero_grad()
         loss.backward()

@@ -1,6 +1,6 @@
 """A measured search over D-Prism options: each named variant trains on each sequence (one at a
-time, in its own process), and one table gets config -> EPE, delta_0.05 / 0.10, per-part EPE, the
-oracle-binding ceiling (benchmarks/dprism_binding_ceiling.py; reads GT, a diagnostic), fit time.
+time, in its own process), and one table gets config -> EPE, delta_0.05 / 0.10, per-part EPE (the
+adapter's default binding), delta_0.10 with the paper's nearest-primitive binding, the oracle-binding ceiling (benchmarks/dprism_binding_ceiling.py; reads GT, a diagnostic), fit time.
 
     python benchmarks/dprism_sweep.py --data data --objects door,treasure_box \\
         --variant base='{}' --variant res128='{"train": {"resolution": 128}}' --out results/sweeps/name.csv
@@ -45,11 +45,13 @@ def run_one(data: Path, sequence: str, options: dict, work: Path, with_mesh: boo
     cfg = TrackingConfig()
     fi, bary = tracking.sample_surface(seq.gt_vertices[0], seq.gt_faces, cfg.n_points, cfg.seed)
     gt = tracking.points_on_mesh(seq.gt_vertices, seq.gt_faces, fi, bary)
+    method.options["binding"] = "nearest"  # the paper's rule, beside the default
+    nearest = scores(method.track(TrackQuery(gt[0].copy(), float(seq.times[0]), fi, bary, cfg.seed), seq.times), gt)
     poses = method._poses(seq.times)
     ceiling = scores(candidate_tracks(poses, 0, gt[0], oracle_owners(poses, 0, gt[0], gt, method.alive)), gt)
     row = {k: res.metrics.get(k) for k in ("EPE", "delta_0.05", "delta_0.10", "CD_d_1e-3")}
     row.update({f"EPE_{p}": v for p, v in res.extra.get("per_part_EPE", {}).items()})
-    row.update({"oracle_bind_delta_0.10": ceiling["delta_0.10"], "oracle_bind_EPE": ceiling["EPE"],
+    row.update({"nearest_bind_delta_0.10": nearest["delta_0.10"], "oracle_bind_delta_0.10": ceiling["delta_0.10"], "oracle_bind_EPE": ceiling["EPE"],
                 "fit_s": round(fit_s, 1), "train_s": method.train_info["seconds"], "K_final": int(method.alive.sum()),
                 "threads": threads["threads"], "load_at_start": threads["load_average_1min_at_start"]})
     return row

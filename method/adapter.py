@@ -4,10 +4,10 @@
         [method.train.main_iters=...] [method.model.n_primitives=...]
 
 fit() trains (resuming from the work folder's checkpoint, or loading a finished run with the same
-configuration), then writes the run outputs. Tracking binds each canonical query point to its
-nearest primitive at the canonical time (the most negative radial distance: inside wins) and moves
-it with that primitive's rigid motion; meshes are the union of the primitive meshes; renders are
-the Gaussians.
+configuration), then writes the run outputs. Tracking binds each canonical query point to a
+primitive (`method.binding=silhouette`, the default: the nearest among those whose motion keeps the
+point inside the training masks; `nearest`: the paper's nearest primitive) and moves it with that
+primitive's rigid motion; meshes are the union of the primitive meshes; renders are the Gaussians.
 """
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from torch.nn import functional as F
 from dynprim_bench.adapters import Method, TrackQuery
 from dynprim_bench.errors import BenchmarkError
 
-from . import export
+from . import binding, export
 from .config import (ControlConfig, DPrismConfig, LossConfig, ModelConfig, TrainConfig, apply_overrides,
                      default_preset, preset)
 from .control import AdaptiveControl, NoControl
@@ -31,6 +31,7 @@ from .rotation import rotation_6d_to_matrix
 from .train import Trainer
 
 ALIVE_OPACITY = 0.3  # primitives below the pruning threshold do not take part in the answers
+BINDING_VIEWS = 100  # training views the silhouette binding checks (every n // 100-th)
 
 
 def _section_defaults(cls) -> dict:
@@ -39,7 +40,7 @@ def _section_defaults(cls) -> dict:
 
 class DPrismMethod(Method):
     name = "dprism"
-    default_options = {"preset": "auto", "progress": True,
+    default_options = {"preset": "auto", "progress": True, "binding": "silhouette",
                        "model": _section_defaults(ModelConfig), "loss": _section_defaults(LossConfig),
                        "train": _section_defaults(TrainConfig), "control": _section_defaults(ControlConfig)}
     SECTIONS = ("model", "loss", "train", "control")
@@ -66,7 +67,10 @@ class DPrismMethod(Method):
                       if self.cfg.control.enabled else NoControl())
         self.trainer = Trainer(self.cfg, data, workdir, controller=controller, progress=bool(self.options.get("progress", True)))
         self.pixel_scale = data.pixel_scale
-        self.train_info = self.trainer.run()
+        try:
+            self.train_info = self.trainer.run()
+        except ValueError as exc:  # a checkpoint of another version or configuration
+            raise BenchmarkError(f"method 'dprism': {exc}") from None
         self.model = self.trainer.model.eval()
         self.workdir = workdir
         self.refresh_alive()
@@ -103,15 +107,35 @@ class DPrismMethod(Method):
         return np.stack([self.model.primitive_poses(float(t)).numpy() for t in times]).astype(np.float64)  # [T, K, 4, 4]
 
     @torch.no_grad()
-    def bind(self, points: np.ndarray, t: float) -> np.ndarray:
-        """Index of the nearest alive primitive of each point [N, 3] at time t."""
+    def radial_sdf(self, points: np.ndarray, t: float) -> np.ndarray:
+        """Radial signed distance [K, N] of points [N, 3] to each primitive at time t (inf for
+        primitives that do not answer)."""
         posed = self.model.pose(float(t))
         R = rotation_6d_to_matrix(posed.rot6d)
         x = torch.tensor(points, dtype=torch.float32)
         local = torch.einsum("kji,knj->kni", R, x[None] - posed.T[:, None])
         sdf = radial_sdf(local, self.model.prims.e, self.model.prims.scale)  # [K, N]
         sdf[~torch.tensor(self.alive)] = float("inf")
-        return sdf.argmin(0).numpy()
+        return sdf.numpy()
+
+    def bind(self, points: np.ndarray, t: float) -> np.ndarray:
+        """The primitive [N] that carries each point [N, 3] given at time t. `binding=nearest`: the
+        paper's rule, the nearest alive primitive (most negative radial distance: inside wins).
+        `binding=silhouette` (default): the same among the primitives whose motion keeps the point
+        inside the most training masks (method/binding.py)."""
+        sdf = self.radial_sdf(points, t)
+        mode = self.options.get("binding") or "silhouette"
+        if mode == "nearest":
+            return sdf.argmin(0)
+        if mode != "silhouette":
+            raise BenchmarkError(f"method 'dprism': unknown binding {mode!r} (silhouette or nearest)")
+        sp = self.seq.splits["train"]
+        views = np.arange(0, len(sp), max(1, len(sp) // BINDING_VIEWS))
+        poses = self._poses(np.concatenate([[t], sp.times[views]]))
+        rel = poses[1:] @ np.linalg.inv(poses[0])[None]  # [V, K, 4, 4] motion from t to each view's time
+        masks = [sp.rgba(int(i))[..., 3] > 0.5 for i in views]
+        counts = binding.silhouette_counts(points, rel, masks, np.linalg.inv(sp.c2w[views]), sp.intrinsics, self.alive)
+        return binding.bind_with_silhouettes(sdf, counts, self.alive)
 
     def track(self, query: TrackQuery, times):
         owner = self.bind(query.points, query.canonical_time)

@@ -26,12 +26,12 @@ class ModelConfig:
     net_width: int = 256
     k_pos: int = 10
     k_time: int = 6
-    rotation: str = "add"  # "add": the paper's R + dR; "left" (ours): rot(I + dR) rot(R), see DPrism.posed_rotation
+    rotation: str = "add"  # "add": the paper's R + dR (6D); "axis_angle" (ours): exp(dR) rot(R), see DPrism.posed_rotation
     # Where each Gaussian's "three nearest fixed centres" (its frame and dmax) are found: "shape",
-    # on the current superquadrics, again every gs_neighbours_every iterations (both presets; see
-    # BoundGaussians.refresh_neighbours), or "sphere", once on the unit icosphere (the earlier
-    # behaviour, the default here so that runs made before the option existed still load).
-    gs_neighbours: str = "sphere"
+    # on the current superquadrics, again every gs_neighbours_every iterations (see
+    # BoundGaussians.refresh_neighbours), or "sphere", once on the unit icosphere (measured worse:
+    # box-like primitives get discs 2-3x too wide; docs/2026-12-15-dprism-orbit-diagnostics.md).
+    gs_neighbours: str = "shape"
     gs_neighbours_every: int = 10
     canonical_time: float | None = None  # EXPERIMENT: offsets are D(T, t) - D(T, canonical_time)
     detach_input: bool = False  # EXPERIMENT: the network sees T without gradient (Deformable 3DGS)
@@ -51,9 +51,6 @@ class LossConfig:
     back: float = 0.01
     range: float = 0.0  # ours: L_range (losses.loss_range), on in the cpu preset where training uses crops
     range_pad: float = 0.1
-    rigid: float = 0.0  # ours: L_rigid (losses.loss_rigid) between each primitive and its canonical neighbours
-    rigid_k: int = 4
-    rigid_eps: float = 0.0
     smooth_stencil: str = "clamp"  # EXPERIMENT: "inside" keeps L_smooth's three frames inside [0, 1]
     trans_until: float = 0.3  # L_trans is applied during this fraction of the main stage ("early")
     vol_until: float = 1.0  # L_vol is applied during warm-up and this fraction of the main stage

@@ -82,34 +82,6 @@ def loss_range(T: torch.Tensor, box: torch.Tensor, pad: float) -> torch.Tensor:
     return outside.norm(dim=-1).mean()
 
 
-def rigid_neighbours(T: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """The k nearest other primitives of each canonical centre T [K, 3] (-> idx [K, k]) and weights
-    w_ij = exp(-d_ij^2 / h^2), h = the median neighbour distance (-> [K, k]); both without gradient."""
-    T = T.detach()
-    k = min(k, T.shape[0] - 1)
-    d = torch.cdist(T, T) + torch.eye(T.shape[0]) * 1e9
-    dist, idx = d.topk(k, dim=1, largest=False)
-    h = dist.median().clamp_min(1e-6)
-    return idx, torch.exp(-(dist / h) ** 2)
-
-
-def loss_rigid(T_a: torch.Tensor, R_a: torch.Tensor, T_b: torch.Tensor, R_b: torch.Tensor,
-               idx: torch.Tensor, w: torch.Tensor, eps: float = 0.0) -> torch.Tensor:
-    """Ours (not in the paper; Dynamic 3D Gaussians' local rigidity on primitive centres): the offset
-    of each neighbour j in primitive i's frame is the same at two times a and b.
-    T_* [K, 3], R_* [K, 3, 3] posed centres and rotations; idx, w [K, k] from rigid_neighbours.
-    L = sum_ij w_ij rho(||R_ia^T (T_ja - T_ia) - R_ib^T (T_jb - T_ib)||_2) / sum_ij w_ij (scene units),
-    rho(e) = sqrt(e^2 + eps^2) - eps (Charbonnier; eps = 0: the plain norm). Linear for e >> eps, so
-    a few pairs (those across a joint) can break while neighbours on one part move as one body;
-    quadratic below eps, so that motion can start from rest."""
-    def local(T, R):
-        return torch.einsum("kji,knj->kni", R, T[idx] - T[:, None])
-    err = (local(T_a, R_a) - local(T_b, R_b)).norm(dim=-1)
-    if eps > 0:
-        err = torch.sqrt(err ** 2 + eps ** 2) - eps
-    return (w * err).sum() / w.sum().clamp_min(1e-12)
-
-
 def loss_back(dT_forward: torch.Tensor, dT_backward: torch.Tensor) -> torch.Tensor:
     """L_back = mean |dT_forw - dT_backw|: the inverse network must undo the forward offset."""
     return (dT_forward - dT_backward).abs().mean()

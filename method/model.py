@@ -13,9 +13,9 @@ from .deformation import DeformNetwork
 from .gaussians import BoundGaussians
 from .primitives import Primitives
 from .render import Camera, render_gaussians, render_silhouette
-from .rotation import matrix_to_rotation_6d, rotation_6d_to_matrix
+from .rotation import axis_angle_to_matrix, matrix_to_rotation_6d, rotation_6d_to_matrix
 
-IDENTITY_6D = torch.tensor([1.0, 0.0, 0.0, 0.0, 1.0, 0.0])
+ROTATION_DIMS = {"add": 6, "axis_angle": 3}  # model.rotation -> size of the network's rotation offset
 
 
 @dataclass
@@ -23,6 +23,7 @@ class Posed:
     T: torch.Tensor  # [K, 3] observation-space translation
     rot6d: torch.Tensor  # [K, 6]
     dT: torch.Tensor  # [K, 3]
+    dR: torch.Tensor  # [K, 6] (rotation="add") or [K, 3] (rotation="axis_angle"): the network's rotation offset
     vertices: torch.Tensor  # [K, V, 3] world vertices
 
 
@@ -30,24 +31,25 @@ class DPrism(nn.Module):
     def __init__(self, cfg: ModelConfig, motion_range: np.ndarray, n_frames: int, rng: np.random.Generator):
         super().__init__()
         self.cfg = replace(cfg)  # a copy: adaptive control updates K here, not in the run configuration
-        if cfg.rotation not in ("add", "left"):
-            raise ValueError(f"unknown D-Prism model.rotation {cfg.rotation!r} (add or left)")
+        if cfg.rotation not in ROTATION_DIMS:
+            raise ValueError(f"unknown D-Prism model.rotation {cfg.rotation!r} ({' or '.join(ROTATION_DIMS)})")
         if cfg.gs_neighbours not in ("sphere", "shape"):
             raise ValueError(f"unknown D-Prism model.gs_neighbours {cfg.gs_neighbours!r} (sphere or shape)")
         self.prims = Primitives.random_init(cfg.n_primitives, motion_range, cfg.s_scene, rng, cfg.ico_level)
         self.gaussians = BoundGaussians(self.prims.faces, cfg.n_gs, cfg.n_primitives, cfg.sh_degree, rng, self.prims.ico_vertices)
-        self.deform = DeformNetwork(cfg.net_depth, cfg.net_width, cfg.k_pos, cfg.k_time)
-        self.inverse = DeformNetwork(cfg.net_depth, cfg.net_width, cfg.k_pos, cfg.k_time)
+        rot_dim = ROTATION_DIMS[cfg.rotation]
+        self.deform = DeformNetwork(cfg.net_depth, cfg.net_width, cfg.k_pos, cfg.k_time, rot_dim=rot_dim)
+        self.inverse = DeformNetwork(cfg.net_depth, cfg.net_width, cfg.k_pos, cfg.k_time, rot_dim=rot_dim)
         self.n_frames = n_frames
         if not cfg.deform:
             self.frame_dT = nn.Parameter(torch.zeros(n_frames, cfg.n_primitives, 3))
-            self.frame_dR = nn.Parameter(torch.zeros(n_frames, cfg.n_primitives, 6))
+            self.frame_dR = nn.Parameter(torch.zeros(n_frames, cfg.n_primitives, rot_dim))
 
     def frame_index(self, t: float) -> int:
         return int(round(float(t) * (self.n_frames - 1)))
 
     def offsets(self, t: float) -> tuple[torch.Tensor, torch.Tensor]:
-        """(dT [K, 3], dR [K, 6]) at time t."""
+        """(dT [K, 3], dR [K, 6 or 3]) at time t."""
         if not self.cfg.deform:
             i = min(max(self.frame_index(t), 0), self.n_frames - 1)
             return self.frame_dT[i], self.frame_dR[i]
@@ -59,29 +61,24 @@ class DPrism(nn.Module):
         return dT, dR
 
     def posed_rotation(self, dR: torch.Tensor) -> torch.Tensor:
-        """Observation-space 6D rotations [K, 6] from the offsets dR [K, 6]: the paper's R + dR
-        (`rotation="add"`), or (ours, `rotation="left"`) rot(I + dR) rot(R), a world-frame rotation
-        applied to the canonical one, so that all primitives of one rigid part need the same dR."""
+        """Observation-space 6D rotations [K, 6] from the offsets dR: the paper's R + dR
+        (`rotation="add"`, dR [K, 6]), or (ours, `rotation="axis_angle"`, dR [K, 3]) exp(dR) rot(R),
+        a world-frame turn by the rotation vector dR of the canonical rotation: a straight path
+        from 0 reaches any angle (the 6D sum passes a degenerate vector on the way to a half turn,
+        a chest lid's 175 degrees), 2 pi returns to the start (a cube layer's full turn), and all
+        primitives of one rigid part need the same dR."""
         if self.cfg.rotation == "add":
             return self.prims.rot6d + dR
-        R = rotation_6d_to_matrix(IDENTITY_6D + dR) @ rotation_6d_to_matrix(self.prims.rot6d)
-        return matrix_to_rotation_6d(R)
+        return matrix_to_rotation_6d(axis_angle_to_matrix(dR) @ rotation_6d_to_matrix(self.prims.rot6d))
 
-    def rotation_offset(self, rot6d: torch.Tensor) -> torch.Tensor:
-        """The inverse of posed_rotation: the dR [K, 6] that gives these posed rotations."""
-        if self.cfg.rotation == "add":
-            return rot6d - self.prims.rot6d
-        Q = rotation_6d_to_matrix(rot6d) @ rotation_6d_to_matrix(self.prims.rot6d).transpose(-1, -2)
-        return matrix_to_rotation_6d(Q) - IDENTITY_6D
-
-    def pose_params(self, t: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(T [K, 3], rot6d [K, 6], dT [K, 3]) in observation space at t, without the meshes."""
+    def pose_params(self, t: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(T [K, 3], rot6d [K, 6], dT [K, 3], dR) in observation space at t, without the meshes."""
         dT, dR = self.offsets(t)
-        return self.prims.T + dT, self.posed_rotation(dR), dT
+        return self.prims.T + dT, self.posed_rotation(dR), dT, dR
 
     def pose(self, t: float) -> Posed:
-        T, rot6d, dT = self.pose_params(t)
-        return Posed(T, rot6d, dT, self.prims.world_vertices(T, rot6d))
+        T, rot6d, dT, dR = self.pose_params(t)
+        return Posed(T, rot6d, dT, dR, self.prims.world_vertices(T, rot6d))
 
     def inverse_offset(self, T_obs: torch.Tensor, t: float) -> torch.Tensor:
         """The inverse network's dT: canonical T = T_obs - dT_back."""

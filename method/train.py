@@ -22,6 +22,9 @@ from .render import resolve_backend
 from .rotation import rotation_6d_to_matrix
 
 CHECKPOINT = "checkpoint.pt"
+# 2: ModelConfig.n_primitives (was K), rotation "axis_angle" (was "left"), no loss.rigid, Adam state
+# kept through adaptive control. Older checkpoints are refused by name, never patched up.
+CHECKPOINT_VERSION = 2
 
 
 def load_resizable(module: torch.nn.Module, state: dict) -> None:
@@ -32,14 +35,6 @@ def load_resizable(module: torch.nn.Module, state: dict) -> None:
         if name in own and own[name].shape != tensor.shape:
             own[name].data = torch.empty_like(tensor)
     module.load_state_dict(state)
-
-
-def with_new_defaults(saved: dict) -> dict:
-    """A saved configuration with the options added since it was written filled in with their
-    defaults (each new option's default keeps the behaviour it had before the option existed)."""
-    defaults = DPrismConfig().to_dict()
-    return {k: ({**defaults[k], **v} if isinstance(v, dict) and isinstance(defaults.get(k), dict) else v)
-            for k, v in saved.items()}
 
 
 class Trainer:
@@ -122,18 +117,12 @@ class Trainer:
                 ts = [c - dt, c, c + dt]
             else:
                 ts = [min(max(t + k * dt, 0.0), 1.0) for k in (-1, 0, 1)]
-            offs = [m.offsets(x) if x != t else (posed.dT, m.rotation_offset(posed.rot6d)) for x in ts]
+            offs = [m.offsets(x) if x != t else (posed.dT, posed.dR) for x in ts]
             dTs = torch.stack([o[0] for o in offs])
             rots = torch.stack([m.posed_rotation(o[1]) for o in offs])
             L["smooth"] = cfg.loss.smooth * losses.loss_smooth(dTs, rots)
             if stage == "main" and main_progress < cfg.loss.trans_until:
                 L["trans"] = cfg.loss.trans * losses.loss_trans(posed.dT)
-            if cfg.loss.rigid > 0 and m.prims.n_primitives > 1:
-                t_b = float(d.times[self.rng.integers(len(d.times))])
-                T_b, rot_b, _ = m.pose_params(t_b)
-                idx, w = losses.rigid_neighbours(m.prims.T, cfg.loss.rigid_k)
-                L["rigid"] = cfg.loss.rigid * losses.loss_rigid(
-                    posed.T, rotation_6d_to_matrix(posed.rot6d), T_b, rotation_6d_to_matrix(rot_b), idx, w, cfg.loss.rigid_eps)
             if m.cfg.deform:
                 back = m.inverse_offset((m.prims.T + posed.dT).detach(), t)
                 L["back"] = cfg.loss.back * losses.loss_back(posed.dT.detach(), back)
@@ -211,7 +200,7 @@ class Trainer:
     def save_checkpoint(self) -> Path:
         path = self.run_dir / CHECKPOINT
         tmp = path.with_name(f".{CHECKPOINT}.tmp{os.getpid()}")
-        torch.save({"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict() if self.optimizer else None,
+        torch.save({"version": CHECKPOINT_VERSION, "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict() if self.optimizer else None,
                     "stage": self._stage, "iteration": self.iteration, "rng": self.rng.bit_generator.state,
                     "torch_rng": torch.get_rng_state(), "history": self.history, "seconds": self.seconds,
                     "config": self.cfg.to_dict(), "controller": getattr(self.controller, "state", lambda: None)()}, tmp)
@@ -223,7 +212,10 @@ class Trainer:
         if not path.is_file():
             return False
         ckpt = torch.load(path, weights_only=False)
-        if with_new_defaults(ckpt["config"]) != self.cfg.to_dict():
+        if ckpt.get("version", 1) != CHECKPOINT_VERSION:
+            raise ValueError(f"{path}: checkpoint version {ckpt.get('version', 1)} (an older D-Prism); this code reads "
+                             f"{CHECKPOINT_VERSION}: delete it or use another work_dir")
+        if ckpt["config"] != self.cfg.to_dict():
             raise ValueError(f"{path}: was written with another configuration; delete it or use another work_dir")
         load_resizable(self.model, ckpt["model"])
         self.iteration, self.history, self.seconds = ckpt["iteration"], ckpt["history"], ckpt["seconds"]

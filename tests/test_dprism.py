@@ -125,30 +125,44 @@ def test_zero_dT_head_leaves_primitives_in_place(tiny_door):
     assert dT.abs().max() == 0 and dR.shape == (5, 6)
 
 
-@pytest.mark.parametrize("rotation", ["add", "left"])
+@pytest.mark.parametrize("rotation", ["add", "axis_angle"])
 def test_rotation_offsets_compose_as_configured(tiny_door, rotation):
     from dataclasses import replace
 
     from dynprim_bench.sequence import load_sequence
-    from method.model import IDENTITY_6D, DPrism
+    from method.model import ROTATION_DIMS, DPrism
     seq = load_sequence(tiny_door)
     cfg = replace(preset("cpu", "door").model, n_primitives=3, rotation=rotation)
     model = DPrism(cfg, seq.motion_range, len(seq.times), np.random.default_rng(0))
     R0 = rotation_6d_to_matrix(model.prims.rot6d)
-    torch.testing.assert_close(rotation_6d_to_matrix(model.posed_rotation(torch.zeros(3, 6))), R0)
-    c, s_ = math.cos(1.2), math.sin(1.2)
-    Q = torch.tensor([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
-    posed = model.posed_rotation(torch.randn(3, 6))
-    torch.testing.assert_close(rotation_6d_to_matrix(model.posed_rotation(model.rotation_offset(posed))),
-                               rotation_6d_to_matrix(posed), atol=1e-5, rtol=0)  # rotation_offset inverts it
-    if rotation == "left":  # one offset, the same for every primitive, turns them all by Q in the world frame
-        dR = (matrix_to_rotation_6d(Q) - IDENTITY_6D).expand(3, 6)
-        torch.testing.assert_close(rotation_6d_to_matrix(model.posed_rotation(dR)), Q @ R0, atol=1e-5, rtol=0)
+    dim = ROTATION_DIMS[rotation]
+    torch.testing.assert_close(rotation_6d_to_matrix(model.posed_rotation(torch.zeros(3, dim))), R0)
+    assert model.pose(0.3).dR.shape == (3, dim) and model.deform.d_R.out_features == dim
+    if rotation == "axis_angle":  # one offset, the same for every primitive, turns them all in the world frame
+        for angle in (1.2, 3.05, 2 * math.pi):  # ... a chest lid's 175 degrees, a cube layer's full turn
+            c, s_ = math.cos(angle), math.sin(angle)
+            Q = torch.tensor([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+            dR = torch.tensor([0.0, 0.0, angle]).expand(3, 3)
+            torch.testing.assert_close(rotation_6d_to_matrix(model.posed_rotation(dR)), Q @ R0, atol=1e-5, rtol=0)
+        omega = torch.tensor([[0.0, 0.0, math.pi]], requires_grad=True)  # smooth through the half turn
+        rotation_6d_to_matrix(model.posed_rotation(omega.expand(3, 3))).sum().backward()
+        assert torch.isfinite(omega.grad).all() and omega.grad.abs().sum() > 0
     else:  # the paper's sum of 6D vectors
         dR = torch.randn(3, 6)
         torch.testing.assert_close(model.posed_rotation(dR), model.prims.rot6d + dR)
         with pytest.raises(ValueError, match="model.rotation 'spin'"):
             DPrism(replace(cfg, rotation="spin"), seq.motion_range, len(seq.times), np.random.default_rng(0))
+
+
+def test_axis_angle_matches_scipy_and_is_smooth_at_zero():
+    from scipy.spatial.transform import Rotation
+
+    from method.rotation import axis_angle_to_matrix
+    omega = torch.tensor([[0.3, -1.2, 2.0], [1e-6, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 4.0, 0.0]], dtype=torch.float64)
+    np.testing.assert_allclose(axis_angle_to_matrix(omega).numpy(), Rotation.from_rotvec(omega.numpy()).as_matrix(), atol=1e-12)
+    w = torch.zeros(1, 3, dtype=torch.float64, requires_grad=True)
+    axis_angle_to_matrix(w)[0, 1, 0].backward()  # d R_10 / d w_z = 1 at the identity
+    np.testing.assert_allclose(w.grad.numpy(), [[0.0, 0.0, 1.0]], atol=1e-12)
 
 
 def test_losses_on_hand_made_cases():
@@ -176,22 +190,6 @@ def test_losses_on_hand_made_cases():
     box = torch.tensor([[0.0, 0.0, 0.0], [1.0, 2.0, 1.0]])  # padded by 0.1 x extent: x in [-0.1, 1.1], y in [-0.2, 2.2]
     inside, out_x, out_xy = [0.5, 2.1, 1.0], [1.4, 1.0, 0.5], [-0.4, 2.6, 0.5]  # 0, 0.3, |(0.3, 0.4)| = 0.5
     assert float(losses.loss_range(torch.tensor([inside, out_x, out_xy]), box, 0.1)) == pytest.approx(0.8 / 3)
-
-
-def test_loss_rigid_zero_for_one_body_and_offset_when_parts_separate():
-    T = torch.tensor([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 2.0, 0.0]])
-    idx, w = losses.rigid_neighbours(T, 1)
-    assert idx[:, 0].tolist() == [1, 0, 0]  # nearest other centre
-    assert w[:, 0].tolist() == pytest.approx([math.exp(-1.0), math.exp(-1.0), math.exp(-4.0)])  # h = median distance = 1
-    R = torch.eye(3).expand(3, 3, 3)
-    c, s_ = math.cos(0.7), math.sin(0.7)
-    Q = torch.tensor([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
-    moved_T, moved_R = T @ Q.T + torch.tensor([0.3, -1.0, 2.0]), Q @ R
-    assert float(losses.loss_rigid(T, R, moved_T, moved_R, idx, w)) == pytest.approx(0.0, abs=1e-6)
-    apart = T.clone()
-    apart[1, 1] += 1.0  # primitive 1 moves by (0, 1, 0): the pairs (0, 1) and (1, 0) are each off by 1; (2, 0) is not
-    e1, e4 = math.exp(-1.0), math.exp(-4.0)
-    assert float(losses.loss_rigid(T, R, apart, R, idx, w)) == pytest.approx(2 * e1 / (2 * e1 + e4), abs=1e-6)
 
 
 def _scene(n, seed, opaque=False, corner=False, behind=False):
@@ -365,14 +363,23 @@ def test_interrupted_training_resumes_to_the_same_state(tiny_door, tmp_path):
         torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4, msg=n)
 
 
-def test_a_checkpoint_from_before_an_option_existed_still_matches_its_default():
-    from method.train import with_new_defaults
-    cfg = preset("cpu", "door").to_dict()
-    old = {k: dict(v) if isinstance(v, dict) else v for k, v in cfg.items()}
-    del old["loss"]["rigid"], old["model"]["rotation"]  # written before these options existed
-    assert with_new_defaults(old) == cfg
-    changed = apply_overrides(preset("cpu", "door"), {"loss": {"rigid": 0.3}}).to_dict()
-    assert with_new_defaults(old) != changed  # a run asking for the new option is another configuration
+def test_a_checkpoint_of_another_version_or_configuration_is_refused_by_name(tiny_door, tmp_path):
+    from dynprim_bench.sequence import load_sequence
+    from method.train import CHECKPOINT_VERSION
+    cfg = apply_overrides(preset("cpu", "door"), {"model": {"n_gs": 10, "n_primitives": 3},
+                                                  "train": {"resolution": 32, "warmup_iters": 1, "main_iters": 1, "refine_iters": 0}})
+    data = TrainingData.from_sequence(load_sequence(tiny_door), 32, crop=cfg.train.crop)
+    tr = Trainer(cfg, data, tmp_path, progress=False)
+    tr.run()
+    ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    assert ckpt["version"] == CHECKPOINT_VERSION
+    other = apply_overrides(cfg, {"train": {"main_iters": 2}})
+    with pytest.raises(ValueError, match="written with another configuration"):
+        Trainer(other, data, tmp_path, progress=False).try_resume()
+    ckpt["version"] = CHECKPOINT_VERSION - 1
+    torch.save(ckpt, tmp_path / "checkpoint.pt")
+    with pytest.raises(ValueError, match=f"checkpoint version {CHECKPOINT_VERSION - 1}.*this code reads {CHECKPOINT_VERSION}"):
+        Trainer(cfg, data, tmp_path, progress=False).try_resume()
 
 
 def test_crop_boxes_are_one_square_side_around_each_mask():
@@ -398,3 +405,26 @@ def test_cropped_training_views_keep_the_object_where_the_camera_projects_it(tin
         assert (px >= 0).all() and (px < 32).all()  # the whole object is inside the crop
         ix = np.clip(px.astype(int), 0, 31)
         assert crop.masks[i][ix[:, 1], ix[:, 0]].float().mean() > 0.9  # and lands on its own mask
+
+
+def test_silhouette_binding_vetoes_the_nearest_primitive_when_its_motion_leaves_the_masks():
+    from method import binding
+    c2w = np.eye(4)
+    c2w[2, 3] = 4.0  # OpenGL camera on +z looking down at the origin
+    w2c = np.linalg.inv(c2w)[None].repeat(2, 0)
+    intr = np.array([[100.0, 0, 50], [0, 100.0, 50], [0, 0, 1]])
+    mask = np.zeros((100, 100), bool)
+    mask[45:55, 45:55] = True  # the object sits at the image centre in both views
+    move = np.eye(4)
+    move[0, 3] = 1.0  # primitive 1 slides 1 unit along x (25 px) in the second view's time
+    rel = np.stack([np.stack([np.eye(4), np.eye(4)]), np.stack([np.eye(4), move])])  # [V=2, K=2, 4, 4]
+    points = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 10.0]])  # the second point is behind the camera
+    counts = binding.silhouette_counts(points, rel, [mask, mask], w2c, intr, np.array([True, True]))
+    np.testing.assert_array_equal(counts, [[2, 0], [1, 0]])
+    u, v, depth = binding.project(points[:1], w2c[0], intr)
+    assert (u[0], v[0], depth[0]) == (50.0, 50.0, 4.0)
+    sdf = np.array([[0.2, 0.0], [-0.1, 0.1]])  # primitive 1 is nearer to point 0
+    assert binding.bind_with_silhouettes(sdf, counts, np.array([True, True])).tolist() == [0, 0]
+    tied = np.array([[2, 0], [2, 0]])
+    assert binding.bind_with_silhouettes(sdf, tied, np.array([True, True])).tolist() == [1, 0]  # tie: nearest
+    assert binding.bind_with_silhouettes(sdf, counts, np.array([False, True])).tolist() == [1, 1]  # dead ones never

@@ -1,0 +1,52 @@
+"""Which primitive carries a query point (the tracking answer of a primitive method).
+
+The paper binds each point to its nearest primitive at the canonical time. Where parts touch at
+that time (a closed door in its frame, a lid on its chest) primitives of the static part bulge over
+the moving part's edges, and the nearest primitive is the wrong one. What the method also has are
+its training silhouettes: a point moved with the right primitive's motion projects inside the
+training mask of every view at that view's time, a point moved with the wrong one leaves it when
+the parts separate. `bind_with_silhouettes` keeps, for each point, the primitives whose motion
+keeps it inside the most training masks, and among those takes the nearest (the paper's rule).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def project(points: np.ndarray, w2c_gl: np.ndarray, intrinsics: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pixel coordinates (u, v) [N] and depth [N] of points [N, 3] under w2c_gl [4, 4] (an OpenGL
+    world-to-camera transform, possibly composed with a motion; the camera looks along -z, image v
+    grows downwards)."""
+    c = points @ w2c_gl[:3, :3].T + w2c_gl[:3, 3]
+    depth = -c[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = intrinsics[0, 0] * c[:, 0] / depth + intrinsics[0, 2]
+        v = -intrinsics[1, 1] * c[:, 1] / depth + intrinsics[1, 2]
+    return u, v, depth
+
+
+def silhouette_counts(points: np.ndarray, rel_poses: np.ndarray, masks: list[np.ndarray], w2c: np.ndarray,
+                      intrinsics: np.ndarray, candidates: np.ndarray) -> np.ndarray:
+    """counts[k, n] = number of views in which point n, moved with primitive k's motion, lands
+    inside the view's mask. points [N, 3] at the canonical time; rel_poses [V, K, 4, 4] each
+    primitive's motion from the canonical time to view v's time; masks V boolean [H, W]; w2c
+    [V, 4, 4] OpenGL; candidates [K] bool (others get 0). A point outside the image or behind the
+    camera counts as outside."""
+    counts = np.zeros((rel_poses.shape[1], len(points)), dtype=np.int32)
+    for v, mask in enumerate(masks):
+        h, w = mask.shape
+        for k in np.nonzero(candidates)[0]:
+            u, y, depth = project(points, w2c[v] @ rel_poses[v, k], intrinsics)
+            ok = (depth > 0) & (u >= 0) & (u < w) & (y >= 0) & (y < h)
+            ui = np.clip(np.nan_to_num(u), 0, w - 1).astype(np.int64)
+            vi = np.clip(np.nan_to_num(y), 0, h - 1).astype(np.int64)
+            counts[k] += ok & mask[vi, ui]
+    return counts
+
+
+def bind_with_silhouettes(sdf: np.ndarray, counts: np.ndarray, candidates: np.ndarray) -> np.ndarray:
+    """owner[n] = argmin_k sdf[k, n] over the candidate primitives k with the highest count for
+    point n (sdf [K, N]: radial signed distance at the canonical time, negative inside)."""
+    counts = np.where(candidates[:, None], counts, -1)
+    best = counts.max(0, keepdims=True)
+    return np.where(counts >= best, sdf, np.inf).argmin(0)
