@@ -24,6 +24,19 @@ class Oracle(Method):
     def meshes(self, times):
         return self.seq.gt_vertices[self._index(times)], self.seq.gt_faces
 
+    def joints(self, query, times):
+        """The GT joints (exactly what the harness scores against): every error 0."""
+        from dynprim_bench.harness import gt_joints
+
+        if self.seq.part_poses is None:
+            raise NotApplicable("oracle: the sequence has no GT part poses")
+        idx = self._index(times)
+        parts = self.seq.part_labels[self.seq.gt_faces[query.face_index, 0]]
+        joints = gt_joints(self.seq, self.seq.time_index(query.canonical_time), parts)
+        for j in joints:
+            j.values = j.values[idx]
+        return joints
+
     def render(self, c2w, intrinsics, width, height, time):
         for split in self.seq.splits.values():  # the GT image of this exact camera, if any
             for i in range(len(split)):

@@ -63,6 +63,11 @@ class Method:
         intrinsics [3, 3] (pixels)."""
         raise NotApplicable(f"{self.name} does not render images")
 
+    def joints(self, query: TrackQuery, times: np.ndarray) -> list:
+        """The articulation: a list of dynprim_bench.articulation.Joint, each with `child` a boolean
+        [N] mask of the query points that move with it, values over `times` from the canonical time."""
+        raise NotApplicable(f"{self.name} gives no joints")
+
     def info(self) -> dict:
         """Anything worth recording in metrics.json (iterations, wall time, ...)."""
         return {}

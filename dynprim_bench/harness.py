@@ -99,6 +99,69 @@ def score_tracking(seq: Sequence, method: Method, cfg: TrackingConfig, result: R
         result.extra["per_part_EPE"] = dict(zip(seq.part_names, per_part))
 
 
+def gt_joints(seq: Sequence, canonical: int, point_parts: np.ndarray) -> list:
+    """GT joints from the GT part poses (articulation.articulate on the parts, which recovers each
+    generator joint's axis exactly), each with `child` the mask of query points on its parts."""
+    from . import articulation
+
+    centres = np.stack([seq.gt_vertices[canonical][seq.part_labels == p].mean(0) for p in range(seq.n_parts)])
+    labels, _, joints = articulation.articulate(seq.part_poses, centres, canonical)
+    for j in joints:
+        j.child = np.isin(point_parts, j.child)
+    return joints
+
+
+def score_articulation(seq: Sequence, method: Method, cfg: TrackingConfig, result: Result) -> None:
+    """Per GT joint, the predicted joint whose moving points overlap its part's most (IoU of the
+    query-point masks): axis angle error, axis line distance (revolute), type match, joint-state
+    error. Metric conventions of PARIS (Liu et al. 2023): "Ang Err", "Pos Err", part motion error."""
+    from . import articulation
+
+    keys = METRIC_GROUPS["articulation"]
+    if seq.part_poses is None:
+        result.not_applicable.update({k: "the sequence has no GT part poses" for k in keys})
+        return
+    c = cfg.canonical_index
+    fi, bary = tracking.sample_surface(seq.gt_vertices[c], seq.gt_faces, cfg.n_points, cfg.seed)
+    points = tracking.points_on_mesh(seq.gt_vertices[c], seq.gt_faces, fi, bary)
+    parts = seq.part_labels[seq.gt_faces[fi, 0]]
+    query = TrackQuery(points, float(seq.times[c]), fi, bary, cfg.seed)
+    try:
+        pred = method.joints(query, seq.times.copy())
+    except NotApplicable as exc:
+        result.not_applicable.update({k: str(exc) for k in keys})
+        return
+    per_joint = []
+    for g in gt_joints(seq, c, parts):
+        ious = [float((g.child & p.child).sum() / max((g.child | p.child).sum(), 1)) for p in pred]
+        row = {"gt_type": g.type, "gt_axis": g.axis, "gt_origin": g.origin, "gt_range": g.limits,
+               "child_parts": sorted({seq.part_names[int(k)] for k in np.unique(parts[g.child])})}
+        if ious and max(ious) > 0:
+            p = pred[int(np.argmax(ious))]
+            row.update({"iou": max(ious), "type": p.type, "axis": p.axis, "origin": p.origin,
+                        "axis_err_deg": articulation.axis_angle_error_deg(p.axis, g.axis) if p.type != "fixed" else None,
+                        "pos_err": articulation.line_distance(p.origin, p.axis, g.origin, g.axis)
+                        if g.type == "revolute" and p.type == "revolute" else None,
+                        "state_err": articulation.joint_state_error(p, g) if p.type == g.type else None})
+        per_joint.append(row)
+    result.extra["articulation"] = {"joints": per_joint, "predicted_joints": len(pred),
+                                    "convention": "PARIS (Liu et al. ICCV 2023) axis / position / motion errors; "
+                                                  "values from the canonical time"}
+
+    def mean(key, types=None):
+        vals = [r[key] for r in per_joint if r.get(key) is not None and (types is None or r["gt_type"] in types)]
+        return float(np.mean(vals)) if vals else None
+
+    values = {"joint_axis_err_deg": mean("axis_err_deg"), "joint_pos_err": mean("pos_err"),
+              "joint_type_acc": float(np.mean([r.get("type") == r["gt_type"] for r in per_joint])) if per_joint else None,
+              "joint_state_err_deg": mean("state_err", ("revolute",)), "joint_state_err": mean("state_err", ("prismatic",))}
+    for k, v in values.items():
+        if v is None:
+            result.not_applicable[k] = "no matched GT joint of this kind"
+        else:
+            result.metrics[k] = v
+
+
 def score_meshes(seq: Sequence, method: Method, cfg: MeshConfig, result: Result, progress: bool) -> None:
     try:
         verts, faces = method.meshes(seq.times.copy())
@@ -220,7 +283,8 @@ def evaluate(seq: Sequence, method: Method, metrics: list[str], tracking_cfg: Tr
     no_gt = "the sequence has no GT meshes (general D-NeRF scene)"
     for group, keys, fn in (("tracking", TRACKING_KEYS, lambda: score_tracking(seq, method, tracking_cfg, result)),
                             ("mesh", MESH_KEYS, lambda: score_meshes(seq, method, mesh_cfg, result, progress)),
-                            ("render", (), lambda: score_renders(seq, method, render_cfg, result, progress))):
+                            ("render", (), lambda: score_renders(seq, method, render_cfg, result, progress)),
+                            ("articulation", METRIC_GROUPS["articulation"], lambda: score_articulation(seq, method, tracking_cfg, result))):
         if group not in metrics:
             continue
         if keys and not seq.has_gt:

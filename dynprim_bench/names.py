@@ -21,6 +21,7 @@ METRIC_GROUPS = {
     "tracking": ("EPE", "delta_0.05", "delta_0.10"),
     "mesh": ("CD_d_1e-3", "EMD_d"),
     "render": ("PSNR", "SSIM", "LPIPS_alex", "LPIPS_vgg"),
+    "articulation": ("joint_axis_err_deg", "joint_pos_err", "joint_type_acc", "joint_state_err_deg", "joint_state_err"),
 }
 
 METRIC_INFO = {
@@ -33,6 +34,11 @@ METRIC_INFO = {
     "SSIM": {"higher_is_better": True, "units": "[0, 1]"},
     "LPIPS_alex": {"higher_is_better": False, "units": "LPIPS distance (AlexNet)"},
     "LPIPS_vgg": {"higher_is_better": False, "units": "LPIPS distance (VGG16)"},
+    "joint_axis_err_deg": {"higher_is_better": False, "units": "degrees between GT and matched predicted axis (sign-free)"},
+    "joint_pos_err": {"higher_is_better": False, "units": "scene units between the axis lines (revolute joints)"},
+    "joint_type_acc": {"higher_is_better": True, "units": "fraction of GT joints whose matched joint has their type"},
+    "joint_state_err_deg": {"higher_is_better": False, "units": "degrees, mean |q_pred - q_gt| over time (revolute)"},
+    "joint_state_err": {"higher_is_better": False, "units": "scene units, mean |q_pred - q_gt| over time (prismatic)"},
 }
 
 

@@ -137,8 +137,34 @@ class DPrismMethod(Method):
         counts = binding.silhouette_counts(points, rel, masks, np.linalg.inv(sp.c2w[views]), sp.intrinsics, self.alive)
         return binding.bind_with_silhouettes(sdf, counts, self.alive)
 
+    def _owner(self, query: TrackQuery) -> np.ndarray:
+        """bind() of the query's points, computed once per query (tracking and joints share it)."""
+        import hashlib
+
+        key = (hashlib.sha1(np.ascontiguousarray(query.points).tobytes()).hexdigest(), float(query.canonical_time))
+        if getattr(self, "_owner_key", None) != key:
+            self._owner_key, self._owner_value = key, self.bind(query.points, query.canonical_time)
+        return self._owner_value
+
+    @torch.no_grad()
+    def joints(self, query: TrackQuery, times):
+        """Primitives grouped by rigid relative motion, the group that moves least as the base, a
+        joint fitted per other group (dynprim_bench.articulation); a joint's points are the query
+        points bound to its primitives."""
+        from dynprim_bench import articulation
+
+        alive = np.nonzero(self.alive)[0]
+        poses = self._poses(times)[:, alive]
+        c = int(np.argmin(np.abs(np.asarray(times) - query.canonical_time)))
+        volumes = self.model.prims.volume().numpy()[alive]
+        _, _, joints = articulation.articulate(poses, poses[c, :, :3, 3], c, volumes)
+        owner = self._owner(query)
+        for j in joints:
+            j.child = np.isin(owner, alive[j.child])
+        return joints
+
     def track(self, query: TrackQuery, times):
-        owner = self.bind(query.points, query.canonical_time)
+        owner = self._owner(query)
         poses = self._poses(times)
         canon = self._poses([query.canonical_time])[0]
         rel = poses[:, owner] @ np.linalg.inv(canon[owner])[None]  # [T, N, 4, 4]

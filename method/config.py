@@ -56,7 +56,6 @@ class LossConfig:
     vol_until: float = 1.0  # L_vol is applied during warm-up and this fraction of the main stage
     over_points: int = 64  # points sampled inside each primitive for L_over
     silhouette_sigma: float = 1.0  # soft-silhouette edge width, pixels at the training resolution
-    silhouette_sigma_start: float | None = None  # ours: anneal geometrically from this width during the main stage
 
 
 @dataclass

@@ -94,7 +94,7 @@ class Trainer:
         t = float(d.times[i])
         stage = self.stage()
         out = m.render(d.cameras[i], t, self.bg, refine=stage == "refine", backend=self.backend,
-                       sigma=self.silhouette_sigma())
+                       sigma=cfg.loss.silhouette_sigma)
         posed = out["posed"]
         if stage == "main" and out["centres"].requires_grad and hasattr(self.controller, "observe"):
             out["centres"].retain_grad()  # per-Gaussian gradient magnitudes for cloning
@@ -149,15 +149,6 @@ class Trainer:
         if len(allowed) == 0:  # a window narrower than the frame spacing: the nearest frame
             allowed = self._frame_order[[int(np.argmin(np.abs(self._sorted_times - 0.5 * (lo + hi))))]]
         return int(allowed[self.rng.integers(len(allowed))])
-
-    def silhouette_sigma(self) -> float:
-        """The soft-silhouette width now: `silhouette_sigma`, or a geometric anneal from
-        `silhouette_sigma_start` during warm-up and the first half of the main stage."""
-        lc, t = self.cfg.loss, self.cfg.train
-        if not lc.silhouette_sigma_start:
-            return lc.silhouette_sigma
-        frac = min(max(self.iteration / max(t.warmup_iters + 0.5 * t.main_iters, 1), 0.0), 1.0)
-        return float(lc.silhouette_sigma_start * (lc.silhouette_sigma / lc.silhouette_sigma_start) ** frac)
 
     def _inside_points(self, posed) -> torch.Tensor:
         """cfg.loss.over_points random points inside each posed primitive, world [K * n, 3]."""
