@@ -43,24 +43,27 @@ def relative_motion(poses: np.ndarray, i: int, j: int) -> np.ndarray:
     return np.linalg.inv(poses[:, i]) @ poses[:, j]
 
 
-def rigid_groups(poses: np.ndarray, centres: np.ndarray, tol: float = 0.02) -> np.ndarray:
-    """Group members whose relative motion is rigid over the sequence: i and j are linked when
-    j's centre, carried in i's frame, moves less than `tol` scene units from its canonical
-    position at every time (checked both ways). poses [T, K, 4, 4]; centres [K, 3] world points
-    at t = 0 representative of each member (its centre). Returns labels [K] (connected components)."""
+def rigidity_deviation(poses: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """dev[k, l] = the largest distance over time between member l's test points moved with l's
+    own motion and moved rigidly with member k (test points: its centre and three points 0.1 away,
+    since one point on a shared axis would not see a turn about it). poses [T, K, 4, 4]; centres
+    [K, 3] world points at t = 0. Symmetrised (max of both ways); 0 for members moving as one body."""
     T, K = poses.shape[:2]
-    inv = np.linalg.inv(poses)  # [T, K, 4, 4]
+    inv = np.linalg.inv(poses)
     dev = np.zeros((K, K))
-    # test points per member: its centre and three points 0.1 away (one point on a shared axis is not enough)
     for offset in np.vstack([np.zeros(3), 0.1 * np.eye(3)]):
         homog = np.c_[centres + offset, np.ones(K)]  # [K, 4]
         local0 = np.einsum("kij,lj->kli", inv[0], homog)  # point l in frame k at t = 0
         carried = np.einsum("tkij,klj->tkli", poses, local0)[..., :3]  # ... moved rigidly with member k
         actual = np.einsum("tlij,lj->tli", poses @ inv[:1], homog)[..., :3]  # ... moved with member l
-        dev = np.maximum(dev, np.linalg.norm(carried - actual[:, None], axis=-1).max(0))  # [K, L]
-    linked = (dev < tol) & (dev.T < tol)
-    n, labels = connected_components(coo_matrix(linked.astype(np.int8)), directed=False)
-    return labels
+        dev = np.maximum(dev, np.linalg.norm(carried - actual[:, None], axis=-1).max(0))
+    return np.maximum(dev, dev.T)
+
+
+def rigid_groups(poses: np.ndarray, centres: np.ndarray, tol: float = 0.02) -> np.ndarray:
+    """Labels [K] of the connected components of "moves rigidly with" (rigidity_deviation < tol)."""
+    linked = rigidity_deviation(poses, centres) < tol
+    return connected_components(coo_matrix(linked.astype(np.int8)), directed=False)[1]
 
 
 def base_group(poses: np.ndarray, labels: np.ndarray, weights: np.ndarray | None = None) -> int:
@@ -75,7 +78,7 @@ def base_group(poses: np.ndarray, labels: np.ndarray, weights: np.ndarray | None
 
 def fit_joint(motion: np.ndarray) -> Joint:
     """Fit a joint to the relative motions M(t) [T, 4, 4] of a child in its base's frame (M = I at
-    the canonical time). Revolute when the largest rotation exceeds REVOLUTE_MIN_ANGLE: the axis u is
+    the canonical time), or to several members' motions [M, T, 4, 4] at once (one part). Revolute when the largest rotation exceeds REVOLUTE_MIN_ANGLE: the axis u is
     the principal direction of the rotation vectors (SVD of their stack, signed so that the first move
 is positive), a point p on
     it minimises sum_t |(I - R_t) p - (t_t - (u . t_t) u)|^2 (scipy's least squares; unique up to
@@ -84,7 +87,9 @@ is positive), a point p on
     the principal direction of the translations, values d_t = u . t_t. Else fixed."""
     from scipy.linalg import lstsq
 
-    R, t = motion[:, :3, :3], motion[:, :3, 3]
+    stack = motion.reshape(-1, 4, 4)  # several members' motions [M, T, 4, 4] fit as one joint
+    T = motion.shape[-3]
+    R, t = stack[:, :3, :3], stack[:, :3, 3]
     rotvec = Rotation.from_matrix(R).as_rotvec()  # [T, 3]
     angles = np.linalg.norm(rotvec, axis=-1)
     if angles.max() > REVOLUTE_MIN_ANGLE:
@@ -96,15 +101,15 @@ is positive), a point p on
         b = np.concatenate([ti - (axis @ ti) * axis for ti in t])
         origin = lstsq(A, b, lapack_driver="gelsd")[0]
         origin = origin - (origin @ axis) * axis  # the point of the axis nearest the world origin
-        values = signed_angles(R, axis)
+        values = np.mean([signed_angles(Rm, axis) for Rm in R.reshape(-1, T, 3, 3)], axis=0)  # each member unwrapped
         return Joint("revolute", axis, origin, values)
     travel = np.linalg.norm(t, axis=-1)
     if travel.max() > PRISMATIC_MIN_TRAVEL:
         axis = np.linalg.svd(t, full_matrices=False)[2][0]
         if (t @ axis).sum() < 0:
             axis = -axis
-        return Joint("prismatic", axis, np.zeros(3), t @ axis)
-    return Joint("fixed", np.array([0.0, 0.0, 1.0]), np.zeros(3), np.zeros(len(motion)))
+        return Joint("prismatic", axis, np.zeros(3), (t @ axis).reshape(-1, T).mean(0))
+    return Joint("fixed", np.array([0.0, 0.0, 1.0]), np.zeros(3), np.zeros(T))
 
 
 def signed_angles(R: np.ndarray, axis: np.ndarray) -> np.ndarray:
@@ -114,28 +119,121 @@ def signed_angles(R: np.ndarray, axis: np.ndarray) -> np.ndarray:
     return np.unwrap(np.arctan2(vee @ axis / 2, (np.trace(R, axis1=1, axis2=2) - 1) / 2))
 
 
+def fit_point_joint(track: np.ndarray) -> Joint:
+    """A joint from one point's trajectory [T, 3] (canonical first): a circle arc gives a revolute
+    joint (axis = the normal of the arc's plane, the smallest principal direction of the track;
+    origin = the circle's centre, least squares in that plane; values = the signed angle about the
+    axis from the first point); a straight track a prismatic one; a still point a fixed one.
+    For members whose rotations are unreliable (a learned primitive's orientation barely shows in
+    its images) while their centres move right."""
+    centred = track - track.mean(0)
+    spread = np.linalg.svd(centred, full_matrices=False)
+    sv, dirs = spread[1], spread[2]
+    travel = np.linalg.norm(track - track[0], axis=-1).max()
+    if travel < PRISMATIC_MIN_TRAVEL:
+        return Joint("fixed", np.array([0.0, 0.0, 1.0]), np.zeros(3), np.zeros(len(track)))
+    if sv[1] < 0.05 * sv[0]:  # a line
+        axis = dirs[0] if (track[-1] - track[0]) @ dirs[0] >= 0 else -dirs[0]
+        return Joint("prismatic", axis, np.zeros(3), (track - track[0]) @ axis)
+    axis, u, v = dirs[2], dirs[0], dirs[1]
+    xy = np.c_[centred @ u, centred @ v]
+    # circle through the planar points: x^2 + y^2 = 2 a x + 2 b y + c (Kasa's algebraic fit)
+    a, b, _ = np.linalg.lstsq(np.c_[2 * xy, np.ones(len(xy))], (xy ** 2).sum(1), rcond=None)[0]
+    origin = track.mean(0) + a * u + b * v
+    r0 = track[0] - origin
+    angles = np.unwrap(np.arctan2(np.cross(r0, track - origin) @ axis, (track - origin) @ r0))
+    if np.abs(angles).max() > 0 and angles[np.argmax(np.abs(angles))] < 0:
+        axis, angles = -axis, -angles  # positive about the axis at the largest excursion
+    origin = origin - (origin @ axis) * axis
+    return Joint("revolute", axis, origin, angles)
+
+
+def kabsch(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """4x4 rigid transform minimising sum |R src + t - dst|^2 (src, dst [N, 3], N >= 3)."""
+    cs, cd = src.mean(0), dst.mean(0)
+    U, _, Vt = np.linalg.svd((dst - cd).T @ (src - cs))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    M = np.eye(4)
+    M[:3, :3] = U @ D @ Vt
+    M[:3, 3] = cd - M[:3, :3] @ cs
+    return M
+
+
+def joint_distance(a: Joint, b: Joint) -> float:
+    """How different two fitted joints are, in units of what we call the same joint: 15 degrees of
+    axis direction, 0.1 scene units of axis line (revolute), 20 degrees (0.1 units) of mean value
+    difference over time; another type is infinitely far. Learned primitives of one part agree to
+    about this (a door leaf's primitives: axes within ~10 degrees, lines within ~0.05)."""
+    if a.type != b.type:
+        return np.inf
+    if a.type == "fixed":
+        return 0.0
+    d = axis_angle_error_deg(a.axis, b.axis) / 15.0
+    sign = 1.0 if a.axis @ b.axis >= 0 else -1.0
+    values = np.abs(a.values - sign * b.values).mean()
+    if a.type == "revolute":
+        return d + line_distance(a.origin, a.axis, b.origin, b.axis) / 0.1 + np.degrees(values) / 20.0
+    return d + values / 0.1
+
+
 def articulate(poses: np.ndarray, centres: np.ndarray, canonical: int = 0, weights: np.ndarray | None = None,
-               tol: float = 0.02) -> tuple[np.ndarray, int, list[Joint]]:
-    """Groups, the base group and one joint per other group, from member poses [T, K, 4, 4]
-    (primitives of a reconstruction, or GT parts). Each joint's motion is taken from the heaviest
-    member of its group relative to the heaviest member of the base."""
-    weights = np.ones(poses.shape[1]) if weights is None else np.asarray(weights, dtype=np.float64)
-    labels = rigid_groups(poses, centres, tol)
-    base = base_group(poses, labels, weights)
-    rep = {g: int(np.nonzero(labels == g)[0][np.argmax(weights[labels == g])]) for g in np.unique(labels)}
+               tol: float = 0.03, use_rotations: bool = True) -> tuple[np.ndarray, int, list[Joint]]:
+    """Parts and joints from member poses [T, K, 4, 4] (a reconstruction's primitives, or GT parts):
+    1. the base: the members moving rigidly (rigidity_deviation < tol) with the member that moves
+       least in the world;
+    2. a joint fitted to each other member's motion relative to the base (fit_joint);
+    3. members whose joints are alike (joint_distance, average linkage, cut at 1) form one part,
+       and one joint is fitted to all its members' motions together.
+    Learned primitives of one part seldom move exactly as one body, so parts are grouped by their
+    joint (a shared axis and angle), not by mutual rigidity. Returns (labels [K], base label,
+    joints with `child` = member indices). Values run from the canonical frame.
+    use_rotations=False (learned primitives): members' joints come from their centre tracks
+    (fit_point_joint) and a part's joint from the per-frame rigid fit (kabsch) of its members'
+    centres (with fewer than three members: their single joints averaged)."""
+    from scipy.cluster.hierarchy import fcluster, linkage
+    from scipy.spatial.distance import squareform
+
+    K = poses.shape[1]
+    weights = np.ones(K) if weights is None else np.asarray(weights, dtype=np.float64)
+    disp = np.linalg.norm(poses[:, :, :3, 3] - poses[canonical:canonical + 1, :, :3, 3], axis=-1).mean(0)
+    anchor = int(np.argmin(disp - 1e-9 * weights))
+    in_base = rigidity_deviation(poses, centres)[anchor] < tol
+    B = poses[:, anchor]
+    rel = np.linalg.inv(B)[:, None] @ poses  # [T, K, 4, 4] each member in the base frame
+    motion = rel @ np.linalg.inv(rel[canonical])[None]
+    motion = B[canonical][None, None] @ motion @ np.linalg.inv(B[canonical])[None, None]  # world axes at c
+    moving = np.nonzero(~in_base)[0]
+    labels = np.zeros(K, dtype=np.int64)
     joints = []
-    for g in np.unique(labels):
-        if g == base:
-            continue
-        rel = relative_motion(poses, rep[base], rep[g])
-        motion = rel @ np.linalg.inv(rel[canonical])[None]
-        # in world coordinates at the canonical time: conjugate by the base's canonical pose
-        B = poses[canonical, rep[base]]
-        motion = B[None] @ motion @ np.linalg.inv(B)[None]
-        joint = fit_joint(motion)
-        joint.child = [int(k) for k in np.nonzero(labels == g)[0]]
-        joints.append(joint)
-    return labels, base, joints
+    tracks = np.einsum("tkij,kj->tki", motion[..., :3, :3], centres) + motion[..., :3, 3]  # centres in base frame
+    if len(moving):
+        single = [fit_joint(motion[:, k]) if use_rotations else fit_point_joint(tracks[:, k]) for k in moving]
+        if len(moving) > 1:
+            d = np.array([[joint_distance(a, b) for b in single] for a in single])
+            d = np.minimum(d, 1e6)
+            groups = fcluster(linkage(squareform(d, checks=False), "average"), 1.0, "distance")
+        else:
+            groups = np.ones(1, dtype=np.int64)
+        for g in np.unique(groups):
+            members = moving[groups == g]
+            if use_rotations:
+                joint = fit_joint(np.moveaxis(motion[:, members], 1, 0))
+            elif len(members) >= 3:
+                joint = fit_joint(np.stack([kabsch(tracks[canonical, members], tracks[t, members]) for t in range(len(tracks))]))
+            else:
+                joint = _average([single[list(moving).index(k)] for k in members])
+            joint.child = [int(k) for k in members]
+            joints.append(joint)
+            labels[members] = len(joints)
+    return labels, 0, joints
+
+
+def _average(joints: list[Joint]) -> Joint:
+    ref = joints[0]
+    signs = [1.0 if j.axis @ ref.axis >= 0 else -1.0 for j in joints]
+    axis = np.mean([s * j.axis for s, j in zip(signs, joints)], 0)
+    return Joint(ref.type, axis / np.linalg.norm(axis), np.mean([j.origin for j in joints], 0),
+                 np.mean([s * j.values for s, j in zip(signs, joints)], 0))
 
 
 # ----- metrics (PARIS, Liu et al. ICCV 2023, "Ang Err" / "Pos Err" / part motion; Real2Code's joint type) ---

@@ -78,3 +78,64 @@ class Kinematics:
             for i, link in enumerate(self._art.links):
                 out[t, i] = link.entity_pose.to_transformation_matrix()
         return out
+
+
+def simulate_joint(urdf_path: str | Path, joint: str, seconds: float, dt: float = 1 / 240, frames: int = 60,
+                   damping: float = 0.0, friction: float = 0.0, stiffness: float = 0.0, target: float = 0.0,
+                   force: float = 0.0, force_seconds: float = 0.0, velocity: float = 0.0, mass: float = 1.0,
+                   inertia: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+    """Drive one joint of a URDF with SAPIEN's PhysX (CPU, no gravity, no contacts): an initial
+    joint velocity `velocity` (an impulse), a constant joint force `force` during the first
+    `force_seconds`, a spring (`stiffness` towards `target`) and joint `damping` (PhysX's joint
+    drive), and a Coulomb `friction` torque -friction sign(qdot) applied by us each step (PhysX's
+    joint friction scales the joint's constraint force, which is zero without gravity or contacts).
+    Every link gets `mass` and a diagonal `inertia` (the meshes carry none). Returns the times
+    [frames] in [0, 1] and the joint value at them [frames] (sampled from `seconds` of simulation
+    at step dt), to use as a motion."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import sapien
+        from sapien.wrapper.urdf_loader import URDFLoader
+
+    sapien.physx.set_scene_config(gravity=[0.0, 0.0, 0.0])
+    scene = sapien.Scene([sapien.physx.PhysxCpuSystem()])
+    scene.set_timestep(dt)
+    loader = URDFLoader()
+    loader.set_scene(scene)
+    builder = loader.parse(str(urdf_path))[0][0]
+    for lb in builder.link_builders:
+        lb.visual_records.clear()
+        lb.collision_records.clear()
+        lb.set_mass_and_inertia(mass, sapien.Pose(), [inertia] * 3)
+    art = builder.build()
+    names = [j.name for j in art.active_joints]
+    if joint not in names:
+        raise ValueError(f"{urdf_path}: no joint {joint!r} (joints: {', '.join(names)})")
+    index = names.index(joint)
+    j = art.active_joints[index]
+    j.set_drive_property(stiffness=stiffness, damping=damping)
+    j.set_drive_target(target)
+    qvel = np.zeros(art.dof, np.float32)
+    qvel[index] = velocity
+    art.set_qvel(qvel)
+    steps = max(int(round(seconds / dt)), 1)
+    record = np.empty(steps + 1)
+    record[0] = float(art.qpos[index])
+    for s in range(steps):
+        qf = np.zeros(art.dof, np.float32)
+        if s * dt < force_seconds:
+            qf[index] += force
+        v = float(art.qvel[index])
+        if friction > 0:
+            if abs(v) <= friction * dt / inertia:  # friction can stop it within this step: it sticks
+                qvel = np.asarray(art.qvel, np.float32).copy()
+                qvel[index] = 0.0
+                art.set_qvel(qvel)
+            else:
+                qf[index] -= friction * np.sign(v)
+        art.set_qf(qf)
+        scene.step()
+        record[s + 1] = float(art.qpos[index])
+    record = np.unwrap(record)  # a continuous joint's position wraps
+    times = np.linspace(0.0, 1.0, frames)
+    return times, np.interp(times * steps, np.arange(steps + 1), record)

@@ -157,7 +157,9 @@ class DPrismMethod(Method):
         poses = self._poses(times)[:, alive]
         c = int(np.argmin(np.abs(np.asarray(times) - query.canonical_time)))
         volumes = self.model.prims.volume().numpy()[alive]
-        _, _, joints = articulation.articulate(poses, poses[c, :, :3, 3], c, volumes)
+        # a learned primitive's orientation is loosely pinned by its images, its centre well:
+        # joints come from centre tracks (use_rotations=False)
+        _, _, joints = articulation.articulate(poses, poses[c, :, :3, 3], c, volumes, use_rotations=False)
         owner = self._owner(query)
         for j in joints:
             j.child = np.isin(owner, alive[j.child])

@@ -52,14 +52,21 @@ def write_mesh_sequence(verts: np.ndarray, faces: np.ndarray, folder: Path) -> N
 
 @torch.no_grad()
 def write_gltf(model: DPrism, times: np.ndarray, alive: np.ndarray, path: Path, duration: float = 4.0) -> Path:
-    """A glTF 2.0 file: one mesh + node per primitive (its local superquadric mesh), animated by
-    translation and rotation channels sampled at `times` (LINEAR), over `duration` seconds."""
+    """The model's alive primitives as a glTF (write_gltf_arrays)."""
+    local = model.prims.local_vertices()[alive].numpy()
+    faces = model.prims.faces.numpy()
+    poses = np.stack([model.primitive_poses(float(t))[alive].numpy() for t in times])
+    return write_gltf_arrays(list(local), [faces] * len(local), poses, times, path, duration)
+
+
+def write_gltf_arrays(local: list[np.ndarray], faces: list[np.ndarray], poses: np.ndarray, times: np.ndarray,
+                      path: Path, duration: float = 4.0) -> Path:
+    """A glTF 2.0 file: one mesh + node per primitive (local vertices [V_k, 3], faces [F_k, 3]),
+    animated by translation and rotation channels from poses [T, K, 4, 4] sampled at `times`
+    (LINEAR), over `duration` seconds."""
     import pygltflib as g
     from scipy.spatial.transform import Rotation
 
-    local = model.prims.local_vertices()[alive].numpy().astype(np.float32)
-    faces = model.prims.faces.numpy().astype(np.uint32)
-    poses = [model.primitive_poses(float(t))[alive].numpy() for t in times]
     key_times = (np.asarray(times, np.float32) * duration).astype(np.float32)
     blob, views, accessors = bytearray(), [], []
 
@@ -78,12 +85,12 @@ def write_gltf(model: DPrism, times: np.ndarray, alive: np.ndarray, path: Path, 
 
     time_acc = add(key_times, g.FLOAT, g.SCALAR, minmax=True)
     meshes, nodes, samplers, channels = [], [], [], []
-    for k in range(local.shape[0]):
-        pos = add(local[k], g.FLOAT, g.VEC3, g.ARRAY_BUFFER, minmax=True)
-        idx = add(faces.reshape(-1), g.UNSIGNED_INT, g.SCALAR, g.ELEMENT_ARRAY_BUFFER)
+    for k in range(len(local)):
+        pos = add(np.asarray(local[k], np.float32), g.FLOAT, g.VEC3, g.ARRAY_BUFFER, minmax=True)
+        idx = add(np.asarray(faces[k], np.uint32).reshape(-1), g.UNSIGNED_INT, g.SCALAR, g.ELEMENT_ARRAY_BUFFER)
         meshes.append(g.Mesh(name=f"primitive_{k}", primitives=[g.Primitive(attributes=g.Attributes(POSITION=pos), indices=idx)]))
-        T = np.stack([p[k, :3, 3] for p in poses]).astype(np.float32)
-        q = Rotation.from_matrix(np.stack([p[k, :3, :3] for p in poses])).as_quat().astype(np.float32)  # xyzw
+        T = poses[:, k, :3, 3].astype(np.float32)
+        q = Rotation.from_matrix(poses[:, k, :3, :3]).as_quat().astype(np.float32)  # xyzw
         nodes.append(g.Node(name=f"primitive_{k}", mesh=k, translation=T[0].tolist(), rotation=q[0].tolist()))
         for path_name, values, kind in (("translation", T, g.VEC3), ("rotation", q, g.VEC4)):
             samplers.append(g.AnimationSampler(input=time_acc, output=add(values, g.FLOAT, kind), interpolation="LINEAR"))

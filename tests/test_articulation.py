@@ -86,3 +86,69 @@ def test_oracle_scores_zero_and_rigid_has_no_joints(tiny_door):
     rigid.fit(seq, None)
     res = evaluate(seq, rigid, ["articulation"], progress=False, **cfgs)
     assert res.metrics["joint_axis_err_deg"] is None and "gives no joints" in res.not_applicable["joint_axis_err_deg"]
+
+
+def _fake_run(seq, folder):
+    """A D-Prism-style run folder whose 'primitives' are small spheres riding the GT parts: three on
+    the door frame, three on the leaf (primitives.json + meshes/, as method/export.py writes them)."""
+    import trimesh
+
+    from dynprim_bench.io import write_json
+    from generators.writers import write_mesh
+    from dynprim_bench.names import mesh_name
+    ball = trimesh.creation.icosphere(subdivisions=1, radius=0.05)
+    picks = []
+    for part in range(seq.n_parts):
+        idx = np.nonzero(seq.part_labels == part)[0]
+        picks += [(part, int(i)) for i in idx[np.linspace(0, len(idx) - 1, 3).astype(int)]]
+    frames, meshes = [], []
+    for t in range(len(seq.times)):
+        R, T = [], []
+        for part, vi in picks:
+            P = seq.part_poses[t, part] @ np.linalg.inv(seq.part_poses[0, part])
+            R.append(P[:3, :3])
+            T.append(P[:3, :3] @ seq.gt_vertices[0, vi] + P[:3, 3])
+        frames.append({"time": float(seq.times[t]), "R": np.array(R), "T": np.array(T)})
+        write_mesh(np.concatenate([ball.vertices @ r.T + c for r, c in zip(R, T)]),
+                   np.concatenate([ball.faces + k * len(ball.vertices) for k in range(len(picks))]),
+                   folder / "meshes" / mesh_name(t, len(seq.times)))
+    write_json({"schema_version": "1.0", "n_primitives": len(picks), "frames": frames,
+                "scale": np.full((len(picks), 3), 0.05), "shape_e1_e2": np.ones((len(picks), 2))}, folder / "primitives.json")
+    return folder
+
+
+def test_reconstruction_exports_an_asset_sapien_loads_and_edits_round_trip(tiny_door, tmp_path):
+    from generators.kinematics import Kinematics, simulate_joint
+    from method import edit
+    from method.articulate import Reconstruction, write_asset
+    seq = load_sequence(tiny_door)
+    run = _fake_run(seq, tmp_path / "run")
+    rec = Reconstruction.from_run(run)
+    assert len(rec.joints) == 1 and sorted(rec.joints[0].child) == [3, 4, 5]
+    hinge = rec.joints[0]
+    assert hinge.type == "revolute" and art.axis_angle_error_deg(hinge.axis, [0, 0, 1.0]) < 1e-3
+    urdf = write_asset(rec, tmp_path / "asset", "door_rec")
+    kin = Kinematics(urdf)
+    assert [j.type for j in kin.joints] == ["revolute"] and kin.joints[0].upper == pytest.approx(hinge.values.max(), abs=1e-6)
+    # the asset turns about the fitted axis: the child link's rotation at q is about z
+    poses = kin.link_poses(np.array([[0.7]]))
+    child = poses[0, kin.link_names.index("part_0")]
+    assert art.axis_angle_error_deg(Rotation.from_matrix(child[:3, :3]).as_rotvec(), [0, 0, 1.0]) < 1e-3
+    # a transfer of the joint's own motion onto itself reproduces the input sequence
+    same = edit.drive(rec, 0, hinge.values)
+    np.testing.assert_allclose(same[:, :, :3, 3], rec.primitives.poses[:, :, :3, 3], atol=1e-5)
+    reversed_ = edit.main(["--run", str(run), "--out", str(tmp_path / "rev"), "--reverse", "--no-preview"])
+    assert reversed_ == 0 and (tmp_path / "rev" / "primitives.glb").is_file()
+    out = Reconstruction.from_run(tmp_path / "rev")
+    np.testing.assert_allclose(out.joints[0].values, hinge.values[::-1] - hinge.values[-1], atol=1e-3)
+    # physics: an impulse against joint damping decays monotonically
+    times, q = simulate_joint(urdf, "joint_0", 2.0, damping=0.5, velocity=2.0, frames=50)
+    speed = np.abs(np.diff(q))
+    assert q[-1] > 0.1 and np.all(np.diff(speed) <= 1e-9) and speed[-1] < 0.2 * speed[0]
+
+
+def test_edit_cli_names_a_missing_joint(tiny_door, tmp_path, capsys):
+    from method import edit
+    run = _fake_run(load_sequence(tiny_door), tmp_path / "run")
+    assert edit.main(["--run", str(run), "--out", str(tmp_path / "x"), "--joint", "3"]) == 2
+    assert "has 1 joints (0-0), no joint 3" in capsys.readouterr().err
