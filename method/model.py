@@ -54,9 +54,9 @@ class DPrism(nn.Module):
             i = min(max(self.frame_index(t), 0), self.n_frames - 1)
             return self.frame_dT[i], self.frame_dR[i]
         T = self.prims.T.detach() if self.cfg.detach_input else self.prims.T
-        dT, dR = self.deform(T, torch.tensor(float(t)))
+        dT, dR = self.deform(T, torch.tensor(float(t), device=T.device))
         if self.cfg.canonical_time is not None:  # the canonical state is the state at canonical_time
-            dT0, dR0 = self.deform(T, torch.tensor(float(self.cfg.canonical_time)))
+            dT0, dR0 = self.deform(T, torch.tensor(float(self.cfg.canonical_time), device=T.device))
             dT, dR = dT - dT0, dR - dR0
         return dT, dR
 
@@ -82,12 +82,12 @@ class DPrism(nn.Module):
 
     def inverse_offset(self, T_obs: torch.Tensor, t: float) -> torch.Tensor:
         """The inverse network's dT: canonical T = T_obs - dT_back."""
-        return self.inverse(T_obs, torch.tensor(float(t)))[0]
+        return self.inverse(T_obs, torch.tensor(float(t), device=T_obs.device))[0]
 
     def primitive_poses(self, t: float) -> torch.Tensor:
         """Rigid primitive-to-world poses [K, 4, 4] at t."""
         posed = self.pose(t)
-        M = torch.eye(4).repeat(self.prims.n_primitives, 1, 1)
+        M = torch.eye(4, device=posed.T.device).repeat(self.prims.n_primitives, 1, 1)
         M[:, :3, :3] = rotation_6d_to_matrix(posed.rot6d)
         M[:, :3, 3] = posed.T
         return M
@@ -105,7 +105,8 @@ class DPrism(nn.Module):
         out = {"rgb": rgb, "alpha": alpha, "posed": posed, "centres": centres}
         if with_mask:
             K, V = posed.vertices.shape[:2]
-            all_faces = (faces[None] + torch.arange(K)[:, None, None] * V).reshape(-1, 3)
-            group = torch.arange(K).repeat_interleave(faces.shape[0])
+            ks = torch.arange(K, device=faces.device)
+            all_faces = (faces[None] + ks[:, None, None] * V).reshape(-1, 3)
+            group = ks.repeat_interleave(faces.shape[0])
             out["mask"] = render_silhouette(posed.vertices.reshape(-1, 3), all_faces, group, self.prims.opacity, cam, sigma, backend)
         return out

@@ -43,8 +43,9 @@ def render_gaussians(means, covs, opacities, colours, cam: Camera, bg: torch.Ten
 
 def render_silhouette(vertices, faces, face_group, alpha, cam: Camera, sigma: float, backend: str = "torch") -> torch.Tensor:
     """Soft mask [H, W] of meshes (vertices [V, 3], faces [F, 3]) grouped into primitives
-    (face_group [F]) with opacities alpha [G]."""
-    if backend in ("cpp", "gsplat"):
+    (face_group [F]) with opacities alpha [G]. On CUDA tensors (the gsplat backend) the PyTorch
+    reference runs on the GPU."""
+    if backend in ("cpp", "gsplat") and not vertices.is_cuda:  # the compiled kernel is CPU-only
         from . import cpu_ext
         if cpu_ext.available():
             return cpu_ext.soft_silhouette_cpp(vertices, faces, face_group, alpha, cam, sigma)
