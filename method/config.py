@@ -33,7 +33,6 @@ class ModelConfig:
     # box-like primitives get discs 2-3x too wide; docs/2026-12-15-dprism-orbit-diagnostics.md).
     gs_neighbours: str = "shape"
     gs_neighbours_every: int = 10
-    canonical_time: float | None = None  # EXPERIMENT: offsets are D(T, t) - D(T, canonical_time)
     detach_input: bool = False  # EXPERIMENT: the network sees T without gradient (Deformable 3DGS)
 
 
@@ -51,7 +50,6 @@ class LossConfig:
     back: float = 0.01
     range: float = 0.0  # ours: L_range (losses.loss_range), on in the cpu preset where training uses crops
     range_pad: float = 0.1
-    smooth_stencil: str = "clamp"  # EXPERIMENT: "inside" keeps L_smooth's three frames inside [0, 1]
     trans_until: float = 0.3  # L_trans is applied during this fraction of the main stage ("early")
     vol_until: float = 1.0  # L_vol is applied during warm-up and this fraction of the main stage
     over_points: int = 64  # points sampled inside each primitive for L_over
@@ -72,12 +70,6 @@ class TrainConfig:
     lr_sh: float = 2.5e-3
     lr_gaussian: float = 1e-3  # refinement-only Gaussian parameters (before the x0.01 below)
     refine_lr_scale: float = 0.01
-    # Ours (off in the paper preset): train on a time window [0, w] that starts at `curriculum_start`
-    # (warm-up) and widens to the whole sequence over this fraction of the main stage, so that each
-    # new frame is close to one the deformation already explains (large swings stay learnable).
-    curriculum: float = 0.0
-    curriculum_start: float = 0.05
-    curriculum_centre: float = 0.0  # the window grows from here towards both ends (0: forward from the start)
     control_every: int = 2_000  # adaptive control period (the hook; see method/control.py)
     ckpt_every: int = 1_000
     log_every: int = 50

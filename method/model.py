@@ -54,11 +54,7 @@ class DPrism(nn.Module):
             i = min(max(self.frame_index(t), 0), self.n_frames - 1)
             return self.frame_dT[i], self.frame_dR[i]
         T = self.prims.T.detach() if self.cfg.detach_input else self.prims.T
-        dT, dR = self.deform(T, torch.tensor(float(t), device=T.device))
-        if self.cfg.canonical_time is not None:  # the canonical state is the state at canonical_time
-            dT0, dR0 = self.deform(T, torch.tensor(float(self.cfg.canonical_time), device=T.device))
-            dT, dR = dT - dT0, dR - dR0
-        return dT, dR
+        return self.deform(T, torch.tensor(float(t), device=T.device))
 
     def posed_rotation(self, dR: torch.Tensor) -> torch.Tensor:
         """Observation-space 6D rotations [K, 6] from the offsets dR: the paper's R + dR

@@ -54,8 +54,6 @@ class Trainer:
         self.optimizer = None
         self._last_centres = None  # rendered Gaussian centres whose gradient the clone rule reads
         self._box = torch.tensor(np.asarray(data.motion_range), dtype=torch.float32)
-        self._frame_order = np.argsort(data.times, kind="stable")
-        self._sorted_times = np.asarray(data.times)[self._frame_order]
 
     # ----- stages and optimiser -------------------------------------------------------------
     def stage(self, it: int | None = None) -> str:
@@ -112,11 +110,7 @@ class Trainer:
                                                          rotation_6d_to_matrix(posed.rot6d), m.prims.e, m.prims.scale, m.prims.opacity)
         if stage != "warmup":
             dt = 1.0 / max(len(d.times) - 1, 1)
-            if cfg.loss.smooth_stencil == "inside":  # three in-range frames: a true second difference at the ends
-                c = min(max(t, dt), 1.0 - dt)
-                ts = [c - dt, c, c + dt]
-            else:
-                ts = [min(max(t + k * dt, 0.0), 1.0) for k in (-1, 0, 1)]
+            ts = [min(max(t + k * dt, 0.0), 1.0) for k in (-1, 0, 1)]
             offs = [m.offsets(x) if x != t else (posed.dT, posed.dR) for x in ts]
             dTs = torch.stack([o[0] for o in offs])
             rots = torch.stack([m.posed_rotation(o[1]) for o in offs])
@@ -128,27 +122,8 @@ class Trainer:
                 L["back"] = cfg.loss.back * losses.loss_back(posed.dT.detach(), back)
         return L
 
-    def time_window(self) -> tuple[float, float]:
-        """The times [lo, hi] the current iteration may sample ([0, 1] without a curriculum): a
-        window around `curriculum_centre` holding `curriculum_start` of the way to each end at
-        first (warm-up), widening to the whole sequence over `curriculum` of the main stage."""
-        t = self.cfg.train
-        if t.curriculum <= 0:
-            return 0.0, 1.0
-        frac = (self.iteration - t.warmup_iters) / max(t.curriculum * t.main_iters, 1)
-        reach = t.curriculum_start + (1 - t.curriculum_start) * min(max(frac, 0.0), 1.0)
-        c = t.curriculum_centre
-        return float(c - reach * c), float(c + reach * (1 - c))
-
     def sample_frame(self) -> int:
-        if self.cfg.train.curriculum <= 0:
-            return int(self.rng.integers(len(self.data.times)))
-        lo, hi = self.time_window()
-        allowed = self._frame_order[np.searchsorted(self._sorted_times, lo, "left"):
-                                    np.searchsorted(self._sorted_times, hi, "right")]
-        if len(allowed) == 0:  # a window narrower than the frame spacing: the nearest frame
-            allowed = self._frame_order[[int(np.argmin(np.abs(self._sorted_times - 0.5 * (lo + hi))))]]
-        return int(allowed[self.rng.integers(len(allowed))])
+        return int(self.rng.integers(len(self.data.times)))
 
     def _inside_points(self, posed) -> torch.Tensor:
         """cfg.loss.over_points random points inside each posed primitive, world [K * n, 3]."""

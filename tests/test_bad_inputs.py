@@ -54,6 +54,10 @@ def test_build_partnet_folder_without_urdf_and_with_a_missing_mesh(tmp_path, cap
                                          '<mesh filename="textured_objs/gone.obj"/></geometry></visual></link></robot>')
     assert build_main(["--partnet-dir", str(broken), "--out", str(out)]) == 2
     assert "gone.obj" in capsys.readouterr().err and not out.exists()
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert build_main(["--object", "door", "--out", str(blocker / "sub")]) == 2  # --out under a file
+    assert "--out" in capsys.readouterr().err
 
 
 def test_build_refuses_an_existing_sequence_built_otherwise(tmp_path, capsys):

@@ -327,29 +327,6 @@ def test_twenty_iterations_reduce_the_loss(tiny_door, tmp_path):
     assert (tmp_path / "run" / "checkpoint.pt").is_file()
 
 
-def test_time_curriculum_widens_the_sampled_window(tiny_door, tmp_path):
-    tr = _tiny_trainer(tiny_door, tmp_path, (10, 100, 0), curriculum=0.5, curriculum_start=0.2)
-    times = tr.data.times  # 8 frames: 0, 1/7, ..., 1
-    for it, window in [(0, 0.2), (10, 0.2), (35, 0.6), (60, 1.0), (109, 1.0)]:
-        tr.iteration = it
-        assert tr.time_window() == pytest.approx((0.0, window))
-        sampled = {tr.sample_frame() for _ in range(200)}
-        assert sampled == {i for i in range(len(times)) if times[i] <= window + 1e-12}
-
-
-def test_centred_curriculum_grows_towards_both_ends(tiny_door, tmp_path):
-    tr = _tiny_trainer(tiny_door, tmp_path, (10, 100, 0), curriculum=0.5, curriculum_start=0.2, curriculum_centre=0.5)
-    times = tr.data.times  # 8 frames: 0, 1/7, ..., 1
-    for it, (lo, hi) in [(0, (0.4, 0.6)), (35, (0.2, 0.8)), (60, (0.0, 1.0))]:
-        tr.iteration = it
-        assert tr.time_window() == pytest.approx((lo, hi))
-        sampled = {tr.sample_frame() for _ in range(200)}
-        assert sampled == {i for i in range(len(times)) if lo - 1e-12 <= times[i] <= hi + 1e-12}
-    tr.iteration = 0
-    tr.cfg.train.curriculum_start, tr.cfg.train.curriculum_centre = 0.01, 0.45  # [0.4455, 0.4555]: no frame
-    assert {tr.sample_frame() for _ in range(50)} == {3}  # the nearest, t = 3/7
-
-
 def test_interrupted_training_resumes_to_the_same_state(tiny_door, tmp_path):
     full = _tiny_trainer(tiny_door, tmp_path / "full", (4, 8, 2))
     full.run()

@@ -166,26 +166,6 @@ def test_same_seed_builds_are_byte_identical(tmp_path):
     assert da["transforms_train.json"] != dc["transforms_train.json"]
 
 
-def test_cli_bad_input_exit_2_and_nothing_written(tmp_path, capsys):
-    out = tmp_path / "out"
-    assert build_main(["--object", "plyers", "--out", str(out)]) == 2
-    assert "unknown object 'plyers'" in capsys.readouterr().err and not out.exists()
-    empty = tmp_path / "empty"
-    empty.mkdir()
-    assert build_main(["--partnet-dir", str(empty), "--out", str(out)]) == 2
-    assert "mobility.urdf" in capsys.readouterr().err and not out.exists()
-    broken = tmp_path / "broken"
-    broken.mkdir()
-    (broken / "mobility.urdf").write_text('<robot name="x"><link name="a"><visual><geometry>'
-                                         '<mesh filename="textured_objs/gone.obj"/></geometry></visual></link></robot>')
-    assert build_main(["--partnet-dir", str(broken), "--out", str(out)]) == 2
-    assert "gone.obj" in capsys.readouterr().err and not out.exists()
-    blocker = tmp_path / "file"
-    blocker.write_text("x")
-    assert build_main(["--object", "door", "--out", str(blocker / "sub")]) == 2
-    assert "--out" in capsys.readouterr().err
-
-
 def test_cli_skips_complete_refuses_mismatch_and_forces(tmp_path, capsys):
     args = ["--object", "door", "--out", str(tmp_path), "--frames", "3", "--resolution", "16",
             "--test-views", "1", "--val-views", "0", "--quiet"]
