@@ -26,7 +26,6 @@ class ModelConfig:
     net_width: int = 256
     k_pos: int = 10
     k_time: int = 6
-    rotation: str = "add"  # "add": the paper's R + dR (6D); "axis_angle" (ours): exp(dR) rot(R), see DPrism.posed_rotation
     # Where each Gaussian's "three nearest fixed centres" (its frame and dmax) are found: "shape",
     # on the current superquadrics, again every gs_neighbours_every iterations (see
     # BoundGaussians.refresh_neighbours), or "sphere", once on the unit icosphere (measured worse:

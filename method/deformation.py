@@ -16,7 +16,7 @@ def fourier_encode(x: torch.Tensor, k: int) -> torch.Tensor:
 
 class DeformNetwork(nn.Module):
     def __init__(self, depth: int = 8, width: int = 256, k_pos: int = 10, k_time: int = 6,
-                 zero_init_rotation: bool = True, rot_dim: int = 6):
+                 zero_init_rotation: bool = True):
         super().__init__()
         self.k_pos, self.k_time, self.skip = k_pos, k_time, depth // 2
         in_ch = 3 * (1 + 2 * k_pos) + (1 + 2 * k_time)
@@ -25,7 +25,7 @@ class DeformNetwork(nn.Module):
             layers.append(nn.Linear(width + (in_ch if i == self.skip else 0), width))
         self.layers = nn.ModuleList(layers)
         self.d_T = nn.Linear(width, 3)
-        self.d_R = nn.Linear(width, rot_dim)  # 6D offset, or a rotation vector
+        self.d_R = nn.Linear(width, 6)
         # The paper zero-initialises the dT weights so primitives start in place; zeroing the dR
         # head too (ours) keeps the warm-up's frozen network from adding a random rotation.
         for head in (self.d_T, self.d_R) if zero_init_rotation else (self.d_T,):
@@ -33,7 +33,7 @@ class DeformNetwork(nn.Module):
             nn.init.zeros_(head.bias)
 
     def forward(self, T: torch.Tensor, t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """T [K, 3], t [K, 1] (or a scalar broadcast) -> dT [K, 3], dR [K, rot_dim]."""
+        """T [K, 3], t [K, 1] (or a scalar broadcast) -> dT [K, 3], dR [K, 6]."""
         if t.dim() == 0 or t.numel() == 1:
             t = t.reshape(1, 1).expand(T.shape[0], 1)
         x = torch.cat([fourier_encode(T, self.k_pos), fourier_encode(t, self.k_time)], -1)

@@ -13,9 +13,8 @@ from .deformation import DeformNetwork
 from .gaussians import BoundGaussians
 from .primitives import Primitives
 from .render import Camera, render_gaussians, render_silhouette
-from .rotation import axis_angle_to_matrix, matrix_to_rotation_6d, rotation_6d_to_matrix
+from .rotation import rotation_6d_to_matrix
 
-ROTATION_DIMS = {"add": 6, "axis_angle": 3}  # model.rotation -> size of the network's rotation offset
 
 
 @dataclass
@@ -23,7 +22,7 @@ class Posed:
     T: torch.Tensor  # [K, 3] observation-space translation
     rot6d: torch.Tensor  # [K, 6]
     dT: torch.Tensor  # [K, 3]
-    dR: torch.Tensor  # [K, 6] (rotation="add") or [K, 3] (rotation="axis_angle"): the network's rotation offset
+    dR: torch.Tensor  # [K, 6] the network's rotation offset
     vertices: torch.Tensor  # [K, V, 3] world vertices
 
 
@@ -31,25 +30,22 @@ class DPrism(nn.Module):
     def __init__(self, cfg: ModelConfig, motion_range: np.ndarray, n_frames: int, rng: np.random.Generator):
         super().__init__()
         self.cfg = replace(cfg)  # a copy: adaptive control updates K here, not in the run configuration
-        if cfg.rotation not in ROTATION_DIMS:
-            raise ValueError(f"unknown D-Prism model.rotation {cfg.rotation!r} ({' or '.join(ROTATION_DIMS)})")
         if cfg.gs_neighbours not in ("sphere", "shape"):
             raise ValueError(f"unknown D-Prism model.gs_neighbours {cfg.gs_neighbours!r} (sphere or shape)")
         self.prims = Primitives.random_init(cfg.n_primitives, motion_range, cfg.s_scene, rng, cfg.ico_level)
         self.gaussians = BoundGaussians(self.prims.faces, cfg.n_gs, cfg.n_primitives, cfg.sh_degree, rng, self.prims.ico_vertices)
-        rot_dim = ROTATION_DIMS[cfg.rotation]
-        self.deform = DeformNetwork(cfg.net_depth, cfg.net_width, cfg.k_pos, cfg.k_time, rot_dim=rot_dim)
-        self.inverse = DeformNetwork(cfg.net_depth, cfg.net_width, cfg.k_pos, cfg.k_time, rot_dim=rot_dim)
+        self.deform = DeformNetwork(cfg.net_depth, cfg.net_width, cfg.k_pos, cfg.k_time)
+        self.inverse = DeformNetwork(cfg.net_depth, cfg.net_width, cfg.k_pos, cfg.k_time)
         self.n_frames = n_frames
         if not cfg.deform:
             self.frame_dT = nn.Parameter(torch.zeros(n_frames, cfg.n_primitives, 3))
-            self.frame_dR = nn.Parameter(torch.zeros(n_frames, cfg.n_primitives, rot_dim))
+            self.frame_dR = nn.Parameter(torch.zeros(n_frames, cfg.n_primitives, 6))
 
     def frame_index(self, t: float) -> int:
         return int(round(float(t) * (self.n_frames - 1)))
 
     def offsets(self, t: float) -> tuple[torch.Tensor, torch.Tensor]:
-        """(dT [K, 3], dR [K, 6 or 3]) at time t."""
+        """(dT [K, 3], dR [K, 6]) at time t."""
         if not self.cfg.deform:
             i = min(max(self.frame_index(t), 0), self.n_frames - 1)
             return self.frame_dT[i], self.frame_dR[i]
@@ -57,15 +53,8 @@ class DPrism(nn.Module):
         return self.deform(T, torch.tensor(float(t), device=T.device))
 
     def posed_rotation(self, dR: torch.Tensor) -> torch.Tensor:
-        """Observation-space 6D rotations [K, 6] from the offsets dR: the paper's R + dR
-        (`rotation="add"`, dR [K, 6]), or (ours, `rotation="axis_angle"`, dR [K, 3]) exp(dR) rot(R),
-        a world-frame turn by the rotation vector dR of the canonical rotation: a straight path
-        from 0 reaches any angle (the 6D sum passes a degenerate vector on the way to a half turn,
-        a chest lid's 175 degrees), 2 pi returns to the start (a cube layer's full turn), and all
-        primitives of one rigid part need the same dR."""
-        if self.cfg.rotation == "add":
-            return self.prims.rot6d + dR
-        return matrix_to_rotation_6d(axis_angle_to_matrix(dR) @ rotation_6d_to_matrix(self.prims.rot6d))
+        """Observation-space 6D rotations [K, 6]: the paper's R + dR (the 6D vectors add)."""
+        return self.prims.rot6d + dR
 
     def pose_params(self, t: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """(T [K, 3], rot6d [K, 6], dT [K, 3], dR) in observation space at t, without the meshes."""

@@ -20,22 +20,6 @@ def matrix_to_rotation_6d(m: torch.Tensor) -> torch.Tensor:
     return m[..., :2, :].reshape(m.shape[:-2] + (6,))
 
 
-def axis_angle_to_matrix(omega: torch.Tensor) -> torch.Tensor:
-    """Rotation vectors [..., 3] (axis x angle, radians, any length: 2 pi is the identity again)
-    -> [..., 3, 3] by Rodrigues, R = I + sin(a)/a W + (1 - cos(a))/a^2 W^2 with W the cross-product
-    matrix; the Taylor forms below a = 1e-4 keep it smooth at 0."""
-    a2 = (omega * omega).sum(-1, keepdim=True)[..., None]  # [..., 1, 1]
-    a = a2.clamp_min(1e-24).sqrt()
-    small = a < 1e-4
-    sin_a = torch.where(small, 1 - a2 / 6, torch.sin(a) / a)
-    cos_a = torch.where(small, 0.5 - a2 / 24, (1 - torch.cos(a)) / a2.clamp_min(1e-24))
-    x, y, z = omega.unbind(-1)
-    zero = torch.zeros_like(x)
-    W = torch.stack([zero, -z, y, z, zero, -x, -y, x, zero], -1).reshape(omega.shape[:-1] + (3, 3))
-    eye = torch.eye(3, dtype=omega.dtype, device=omega.device).expand_as(W)
-    return eye + sin_a * W + cos_a * (W @ W)
-
-
 def so3_angle(m: torch.Tensor) -> torch.Tensor:
     """Rotation angle |log_SO3(m)| in radians, [..., 3, 3] -> [...]; atan2 form, stable near 0."""
     skew = torch.stack([m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1)

@@ -22,7 +22,7 @@ from .render import resolve_backend
 from .rotation import rotation_6d_to_matrix
 
 CHECKPOINT = "checkpoint.pt"
-# 2: ModelConfig.n_primitives (was K), rotation "axis_angle" (was "left"), no loss.rigid, Adam state
+# 2: ModelConfig.n_primitives (was K), no model.rotation, loss.rigid or train.curriculum, Adam state
 # kept through adaptive control. Older checkpoints are refused by name, never patched up.
 CHECKPOINT_VERSION = 2
 

@@ -125,44 +125,18 @@ def test_zero_dT_head_leaves_primitives_in_place(tiny_door):
     assert dT.abs().max() == 0 and dR.shape == (5, 6)
 
 
-@pytest.mark.parametrize("rotation", ["add", "axis_angle"])
-def test_rotation_offsets_compose_as_configured(tiny_door, rotation):
+def test_rotation_offsets_add_as_6d_vectors(tiny_door):
     from dataclasses import replace
 
     from dynprim_bench.sequence import load_sequence
-    from method.model import ROTATION_DIMS, DPrism
+    from method.model import DPrism
     seq = load_sequence(tiny_door)
-    cfg = replace(preset("cpu", "door").model, n_primitives=3, rotation=rotation)
-    model = DPrism(cfg, seq.motion_range, len(seq.times), np.random.default_rng(0))
-    R0 = rotation_6d_to_matrix(model.prims.rot6d)
-    dim = ROTATION_DIMS[rotation]
-    torch.testing.assert_close(rotation_6d_to_matrix(model.posed_rotation(torch.zeros(3, dim))), R0)
-    assert model.pose(0.3).dR.shape == (3, dim) and model.deform.d_R.out_features == dim
-    if rotation == "axis_angle":  # one offset, the same for every primitive, turns them all in the world frame
-        for angle in (1.2, 3.05, 2 * math.pi):  # ... a chest lid's 175 degrees, a cube layer's full turn
-            c, s_ = math.cos(angle), math.sin(angle)
-            Q = torch.tensor([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
-            dR = torch.tensor([0.0, 0.0, angle]).expand(3, 3)
-            torch.testing.assert_close(rotation_6d_to_matrix(model.posed_rotation(dR)), Q @ R0, atol=1e-5, rtol=0)
-        omega = torch.tensor([[0.0, 0.0, math.pi]], requires_grad=True)  # smooth through the half turn
-        rotation_6d_to_matrix(model.posed_rotation(omega.expand(3, 3))).sum().backward()
-        assert torch.isfinite(omega.grad).all() and omega.grad.abs().sum() > 0
-    else:  # the paper's sum of 6D vectors
-        dR = torch.randn(3, 6)
-        torch.testing.assert_close(model.posed_rotation(dR), model.prims.rot6d + dR)
-        with pytest.raises(ValueError, match="model.rotation 'spin'"):
-            DPrism(replace(cfg, rotation="spin"), seq.motion_range, len(seq.times), np.random.default_rng(0))
-
-
-def test_axis_angle_matches_scipy_and_is_smooth_at_zero():
-    from scipy.spatial.transform import Rotation
-
-    from method.rotation import axis_angle_to_matrix
-    omega = torch.tensor([[0.3, -1.2, 2.0], [1e-6, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 4.0, 0.0]], dtype=torch.float64)
-    np.testing.assert_allclose(axis_angle_to_matrix(omega).numpy(), Rotation.from_rotvec(omega.numpy()).as_matrix(), atol=1e-12)
-    w = torch.zeros(1, 3, dtype=torch.float64, requires_grad=True)
-    axis_angle_to_matrix(w)[0, 1, 0].backward()  # d R_10 / d w_z = 1 at the identity
-    np.testing.assert_allclose(w.grad.numpy(), [[0.0, 0.0, 1.0]], atol=1e-12)
+    model = DPrism(replace(preset("cpu", "door").model, n_primitives=3), seq.motion_range, len(seq.times), np.random.default_rng(0))
+    torch.testing.assert_close(rotation_6d_to_matrix(model.posed_rotation(torch.zeros(3, 6))),
+                               rotation_6d_to_matrix(model.prims.rot6d))
+    dR = torch.randn(3, 6)
+    torch.testing.assert_close(model.posed_rotation(dR), model.prims.rot6d + dR)
+    assert model.pose(0.3).dR.shape == (3, 6)
 
 
 def test_losses_on_hand_made_cases():
