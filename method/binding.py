@@ -46,7 +46,7 @@ def silhouette_counts(points: np.ndarray, rel_poses: np.ndarray, masks: list[np.
 
 def bind_with_silhouettes(sdf: np.ndarray, counts: np.ndarray, candidates: np.ndarray) -> np.ndarray:
     """owner[n] = argmin_k sdf[k, n] over the candidate primitives k with the highest count for
-    point n (sdf [K, N]: radial signed distance at the canonical time, negative inside)."""
+    point n (sdf [K, N]: signed distance at the canonical time, negative inside)."""
     counts = np.where(candidates[:, None], counts, -1)
     best = counts.max(0, keepdims=True)
     return np.where(counts >= best, sdf, np.inf).argmin(0)

@@ -379,3 +379,23 @@ def test_silhouette_binding_vetoes_the_nearest_primitive_when_its_motion_leaves_
     tied = np.array([[2, 0], [2, 0]])
     assert binding.bind_with_silhouettes(sdf, tied, np.array([True, True])).tolist() == [1, 0]  # tie: nearest
     assert binding.bind_with_silhouettes(sdf, counts, np.array([False, True])).tolist() == [1, 1]  # dead ones never
+
+
+def test_signed_surface_distance_to_a_spherical_primitive(tiny_door):
+    from dataclasses import replace
+
+    from dynprim_bench.sequence import load_sequence
+    from method.adapter import DPrismMethod
+    from method.model import DPrism
+    seq = load_sequence(tiny_door)
+    model = DPrism(replace(preset("cpu", "door").model, n_primitives=2, ico_level=2), seq.motion_range, len(seq.times),
+                   np.random.default_rng(0))
+    with torch.no_grad():
+        model.prims.e_raw.zero_()  # e = 1: spheres
+        model.prims.log_scale.fill_(float(np.log(0.2 / float(model.prims.s_scene))))  # radius 0.2
+        model.prims.T.copy_(torch.tensor([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]))
+    method = DPrismMethod()
+    method.model, method.alive = model, np.array([True, False])
+    d = method.signed_distance(np.array([[0.0, 0.0, 0.5], [0.1, 0.0, 0.0], [0.0, 0.3, 0.0]]), 0.0)
+    np.testing.assert_allclose(d[0], [0.3, -0.1, 0.1], atol=0.01)  # an icosphere of radius 0.2, inside negative
+    assert np.isinf(d[1]).all()  # a primitive that does not answer
