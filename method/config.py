@@ -110,7 +110,9 @@ class DPrismConfig:
 
 def preset(name: str, object_name: str | None = None) -> DPrismConfig:
     """`paper`: the paper's schedule and per-object K / N_gs / s_scene. `cpu`: the same model at
-    low resolution with few Gaussians and iterations (a few minutes per object on 2 cores)."""
+    low resolution with few Gaussians and 4,500 iterations (~10 min per object on 2 cores; 4,000
+    main iterations: on the paper regime's door 1,300 left the leaf's motion half learned, delta_0.10
+    0.66 -> 0.84 with the oracle-binding ceiling 0.76 -> 1.00, docs/2026-12-15-dprism-paper-regime.md)."""
     K, n_gs, s_scene = PAPER_OBJECTS.get(object_name or "", PAPER_OBJECTS["dnerf"])
     if name == "paper":
         return DPrismConfig("paper", ModelConfig(n_primitives=K, n_gs=n_gs, s_scene=s_scene, gs_neighbours="shape"), LossConfig(),
@@ -120,7 +122,7 @@ def preset(name: str, object_name: str | None = None) -> DPrismConfig:
         # A short schedule needs faster rates; opacities move 10x slower than shapes so that
         # primitives settle before the mask and parsimony losses fade them, and L_vol acts only
         # during the warm-up ("early in optimisation").
-        train = TrainConfig(resolution=64, crop=1.2, warmup_iters=400, main_iters=1_300, refine_iters=100,
+        train = TrainConfig(resolution=64, crop=1.2, warmup_iters=400, main_iters=4_000, refine_iters=100,
                             lr_primitive=5e-3, lr_opacity_scale=0.1, lr_deform=1e-3, lr_sh=1e-2, lr_gaussian=1e-2,
                             refine_lr_scale=0.1, control_every=250, ckpt_every=250, log_every=25, backend="auto")
         loss = LossConfig(over_points=32, vol_until=0.0, range=1.0)
