@@ -53,7 +53,8 @@ class Viewer:
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
         self.layers: dict[str, tuple[view_scene.RigidMeshes, list]] = {}
         self._lock = threading.Lock()
-        self._add_rigid("gt", view_scene.gt_parts(self.seq))
+        # the GT is see-through when a prediction is shown inside it
+        self._add_rigid("gt", view_scene.gt_parts(self.seq), opacity=0.35 if cfg.method or cfg.meshes else None)
         if cfg.method == "dprism":
             self._add_rigid("dprism", view_scene.dprism_primitives(Path(cfg.work_dir) / "dprism" / name), toggles=True)
         self.prediction = None
@@ -70,8 +71,8 @@ class Viewer:
         self.startup_seconds = time.perf_counter() - start
 
     # ----- scene --------------------------------------------------------------------------
-    def _add_rigid(self, layer: str, meshes: view_scene.RigidMeshes, toggles: bool = False) -> None:
-        handles = [self.server.scene.add_mesh_simple(f"/{layer}/{n}", v, f, color=c, flat_shading=True)
+    def _add_rigid(self, layer: str, meshes: view_scene.RigidMeshes, toggles: bool = False, opacity=None) -> None:
+        handles = [self.server.scene.add_mesh_simple(f"/{layer}/{n}", v, f, color=c, flat_shading=True, opacity=opacity)
                    for n, v, f, c in zip(meshes.names, meshes.vertices, meshes.faces, meshes.colours)]
         self.layers[layer] = (meshes, handles)
         if toggles:
