@@ -37,6 +37,7 @@ class MeshSequence(Method):
     name = "mesh_sequence"
     default_options = {"path": None, "coords": "zup", "times": None}
     subfolder = ""
+    process = False  # keep the files' vertices as written (a consistent sequence must not be merged)
 
     def frame_times(self, files: list[Path]) -> np.ndarray:
         spec = self.options.get("times")
@@ -57,7 +58,7 @@ class MeshSequence(Method):
         verts, faces = [], []
         for f in self.files:
             try:
-                m = trimesh.load(f, force="mesh", process=False)
+                m = trimesh.load(f, force="mesh", process=self.process)
             except Exception as exc:  # trimesh raises many kinds on a broken file
                 raise PredictionError(f"{f}: cannot be read as a mesh ({exc})") from None
             verts.append(to_world(require(m.vertices, (3,), "vertices", f), self.options.get("coords", "zup")))

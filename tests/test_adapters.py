@@ -108,15 +108,29 @@ def test_mesh_sequence_inconsistent_is_not_applicable(seq, tmp_path):
     assert res.metrics["EPE"] is None
 
 
+def test_dgmesh_meshes_in_the_transforms_world_score_zero_by_default(seq, tmp_path):
+    # DG-Mesh writes dynamic_mesh/frame_{i}.ply in the world of transforms_*.json (Z-up here), so
+    # the GT written that way scores 0 with no axis option (times given exactly: DG-Mesh's own
+    # frame i is at i/N, ours at i/(n-1)).
+    import json
+    _write_frames(tmp_path / "model" / "dynamic_mesh", seq.gt_vertices, seq.gt_faces, name="frame_{i}.ply")
+    times = tmp_path / "times.json"
+    times.write_text(json.dumps({f"frame_{i}.ply": float(t) for i, t in enumerate(seq.times)}))
+    res = score(seq, "dgmesh", ("mesh",), path=str(tmp_path / "model"), times=str(times))
+    assert res.metrics["CD_d_1e-3"] == pytest.approx(0.0, abs=1e-12) and res.metrics["EMD_d"] == pytest.approx(0.0, abs=1e-12)
+    yup = score(seq, "dgmesh", ("mesh",), path=str(tmp_path / "model"), times=str(times), coords="yup")
+    assert yup.metrics["CD_d_1e-3"] > 10  # the old default rotated these meshes away
+
+
 def test_dgmesh_yup_frames_paired_by_index(seq, tmp_path):
-    # DG-Mesh's convention: Blender Z-up rotated by (x, y, z) -> (x, z, -y); frame i at t = i/N.
+    # coords=yup undoes DG-Mesh's evaluation-time rotation (x, y, z) -> (x, z, -y).
     # Write the canonical mesh at every frame: the answer must equal the `static` baseline's.
     assert np.allclose(from_world(np.array([[1.0, 2.0, 3.0]]), "yup"), [[1.0, 3.0, -2.0]])
     n = 12  # frame_10 sorts before frame_2: the adapter pairs by index and warns
     v = from_world(np.broadcast_to(seq.gt_vertices[0], (n,) + seq.gt_vertices.shape[1:]), "yup")
     _write_frames(tmp_path / "model" / "dynamic_mesh", v, seq.gt_faces, name="frame_{i}.ply")
     with pytest.warns(UserWarning, match="lexicographic"):
-        res = score(seq, "dgmesh", path=str(tmp_path / "model"))
+        res = score(seq, "dgmesh", path=str(tmp_path / "model"), coords="yup")
     assert res.metrics["EPE"] == pytest.approx(score(seq, "static").metrics["EPE"], abs=1e-9)
 
 
