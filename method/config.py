@@ -65,7 +65,6 @@ class TrainConfig:
     lr_primitive: float = 1e-3
     lr_opacity_scale: float = 1.0  # opacity lr = lr_primitive x this (ours; < 1 lets shapes settle first)
     lr_deform: float = 8e-4
-    lr_deform_final: float | None = None  # EXPERIMENT: log-linear decay to this over the main stage (Deformable 3DGS)
     lr_sh: float = 2.5e-3
     lr_gaussian: float = 1e-3  # refinement-only Gaussian parameters (before the x0.01 below)
     refine_lr_scale: float = 0.01

@@ -138,13 +138,6 @@ class Trainer:
         m = self.model
         if m.cfg.gs_neighbours == "shape" and self.iteration % max(m.cfg.gs_neighbours_every, 1) == 0:
             m.gaussians.refresh_neighbours(m.prims.local_vertices().detach(), m.prims.faces)
-        t = self.cfg.train
-        if t.lr_deform_final and self._stage == "main":
-            frac = min(max((self.iteration - t.warmup_iters) / max(t.main_iters, 1), 0.0), 1.0)
-            lr = float(np.exp((1 - frac) * np.log(t.lr_deform) + frac * np.log(t.lr_deform_final)))
-            for group in self.optimizer.param_groups:
-                if group["name"] == "deform":
-                    group["lr"] = lr
         i = self.sample_frame()
         L = self.losses(i)
         total = sum(L.values())
