@@ -153,7 +153,8 @@ class DPrismMethod(Method):
         """bind() of the query's points, computed once per query (tracking and joints share it)."""
         import hashlib
 
-        key = (hashlib.sha1(np.ascontiguousarray(query.points).tobytes()).hexdigest(), float(query.canonical_time))
+        key = (hashlib.sha1(np.ascontiguousarray(query.points).tobytes()).hexdigest(), float(query.canonical_time),
+               self.options.get("binding"))
         if getattr(self, "_owner_key", None) != key:
             self._owner_key, self._owner_value = key, self.bind(query.points, query.canonical_time)
         return self._owner_value
