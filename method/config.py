@@ -32,7 +32,6 @@ class ModelConfig:
     # box-like primitives get discs 2-3x too wide; docs/2026-12-15-dprism-orbit-diagnostics.md).
     gs_neighbours: str = "shape"
     gs_neighbours_every: int = 10
-    detach_input: bool = False  # EXPERIMENT: the network sees T without gradient (Deformable 3DGS)
 
 
 @dataclass

@@ -49,7 +49,10 @@ class DPrism(nn.Module):
         if not self.cfg.deform:
             i = min(max(self.frame_index(t), 0), self.n_frames - 1)
             return self.frame_dT[i], self.frame_dR[i]
-        T = self.prims.T.detach() if self.cfg.detach_input else self.prims.T
+        # The network sees the canonical centres without gradient, as Deformable 3D Gaussians feeds
+        # it (measured: door delta_0.10 0.917 -> 0.956, chest 0.514 -> 0.553; the centres then move
+        # only by their own gradient, not by bending the network's input).
+        T = self.prims.T.detach()
         return self.deform(T, torch.tensor(float(t), device=T.device))
 
     def posed_rotation(self, dR: torch.Tensor) -> torch.Tensor:

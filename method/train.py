@@ -23,7 +23,7 @@ from .rotation import rotation_6d_to_matrix
 
 CHECKPOINT = "checkpoint.pt"
 # 2: ModelConfig.n_primitives (was K), no model.rotation, loss.rigid or train.curriculum, Adam state
-# kept through adaptive control. Older checkpoints are refused by name, never patched up.
+# kept through adaptive control, the network's input detached. Older checkpoints are refused by name, never patched up.
 CHECKPOINT_VERSION = 2
 
 

@@ -399,3 +399,19 @@ def test_signed_surface_distance_to_a_spherical_primitive(tiny_door):
     d = method.signed_distance(np.array([[0.0, 0.0, 0.5], [0.1, 0.0, 0.0], [0.0, 0.3, 0.0]]), 0.0)
     np.testing.assert_allclose(d[0], [0.3, -0.1, 0.1], atol=0.01)  # an icosphere of radius 0.2, inside negative
     assert np.isinf(d[1]).all()  # a primitive that does not answer
+
+
+def test_the_network_sees_the_canonical_centres_without_gradient(tiny_door):
+    from dataclasses import replace
+
+    from dynprim_bench.sequence import load_sequence
+    from method.model import DPrism
+    seq = load_sequence(tiny_door)
+    model = DPrism(replace(preset("cpu", "door").model, n_primitives=3), seq.motion_range, len(seq.times), np.random.default_rng(0))
+    torch.nn.init.normal_(model.deform.d_T.weight)  # a network that moves things
+    T, _, dT, _ = model.pose_params(0.4)
+    dT.sum().backward(retain_graph=True)
+    assert model.prims.T.grad is None or model.prims.T.grad.abs().sum() == 0  # dT does not reach T
+    model.prims.T.grad = None
+    T.sum().backward()
+    torch.testing.assert_close(model.prims.T.grad, torch.ones_like(model.prims.T))  # T + dT: only directly
