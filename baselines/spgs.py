@@ -5,7 +5,8 @@
 Reads point_cloud/iteration_N/point_cloud.ply (canonical Gaussian centres) and
 deform/iteration_N/deform.pth = [deform state, superpoint state], the superpoint state holding
 `p2sp [P]` (the superpoint of each Gaussian), `sp_delta_r [F, M, 3]` (so(3) rotation vectors) and
-`sp_delta_t [F, M, 3]` per training frame (frame i at t = i/(F-1)). Motion:
+`sp_delta_t [F, M, 3]` per training frame, and `train_times [F]` (the frames' times; without it
+frame i is at t = i/(F-1)). Motion:
 x_t = exp(dr_t[p2sp]) x_c + dt_t[p2sp], linear between frames. A query point takes the superpoint
 of its nearest Gaussian at the canonical time and moves rigidly with it. N defaults to the highest
 iteration present.
@@ -68,7 +69,13 @@ class SPGS(Method):
                                   f"sp_delta_r {self.dr.shape}, sp_delta_t {self.dt.shape} (expected [F, M, 3])")
         if self.p2sp.max() >= self.dr.shape[1] or self.p2sp.min() < 0:
             raise PredictionError(f"{pth}: p2sp points past the {self.dr.shape[1]} superpoints")
-        self.frame_times = np.arange(self.dr.shape[0]) / max(self.dr.shape[0] - 1, 1)
+        if "train_times" in sp:  # SP-GS saves the training frames' times (unique(fids)) with its deformation
+            self.frame_times = np.asarray(sp["train_times"], dtype=np.float64).reshape(-1)
+            if len(self.frame_times) != self.dr.shape[0] or np.any(np.diff(self.frame_times) <= 0):
+                raise PredictionError(f"{pth}: train_times has {len(self.frame_times)} values (increasing) for "
+                                      f"{self.dr.shape[0]} frames of sp_delta_r")
+        else:
+            self.frame_times = np.arange(self.dr.shape[0]) / max(self.dr.shape[0] - 1, 1)
         self.coords = self.options.get("coords", "zup")
 
     def _motion(self, t: float) -> tuple[np.ndarray, np.ndarray]:

@@ -164,6 +164,26 @@ def test_spgs_superpoints_from_part_motion(seq, tmp_path):
         score(seq, "spgs", path=str(it))
 
 
+def test_spgs_reads_the_training_times_it_saved(seq, tmp_path):
+    pts0 = gt_tracks(seq)[0]
+    labels = seq.part_labels[seq.gt_faces[trimesh.proximity.closest_point(seq.gt_mesh0, pts0)[2], 0]]
+    A, b = _part_motion(seq)
+    keep = np.arange(0, len(seq.times), 2)  # trained on every other frame: times 0, 2/7, 4/7, 6/7, not i/(F-1)
+    dr = Rotation.from_matrix(A[keep].reshape(-1, 3, 3)).as_rotvec().reshape((len(keep),) + A.shape[1:2] + (3,))
+    it = tmp_path / "model"
+    (it / "point_cloud" / "iteration_1").mkdir(parents=True)
+    (it / "deform" / "iteration_1").mkdir(parents=True)
+    trimesh.PointCloud(pts0).export(it / "point_cloud" / "iteration_1" / "point_cloud.ply")
+    state = {"p2sp": torch.tensor(labels), "sp_delta_r": torch.tensor(dr), "sp_delta_t": torch.tensor(b[keep]),
+             "train_times": torch.tensor(seq.times[keep])}
+    torch.save([{}, state], it / "deform" / "iteration_1" / "deform.pth")
+    res = score(seq, "spgs", path=str(it))
+    np.testing.assert_allclose(res.per_frame["EPE"][keep], 0.0, atol=1e-6)  # exact at the trained times
+    torch.save([{}, {**state, "train_times": torch.tensor(seq.times[keep][:-1])}], it / "deform" / "iteration_1" / "deform.pth")
+    with pytest.raises(PredictionError, match="train_times has 3 values"):
+        score(seq, "spgs", path=str(it))
+
+
 def test_movingparts_normalised_part_slots(seq, tmp_path):
     pts0 = gt_tracks(seq)[0]
     labels = seq.part_labels[seq.gt_faces[trimesh.proximity.closest_point(seq.gt_mesh0, pts0)[2], 0]]
