@@ -55,9 +55,9 @@ def clear_stale_lock(lock: Path, now: float | None = None) -> str | None:
     return note
 
 
-def build_extension(name: str, source: Path, what: str, fallback: str, openmp: bool = False):
+def build_extension(name: str, source: Path, what: str, fallback: str, openmp: bool = False, extra_cflags=()):
     """-> (module, None), or (None, reason) after printing `note: <what> unavailable (<reason>); <fallback>`."""
-    flags = ["-O3"] + (["-fopenmp"] if openmp else []) + (["-march=x86-64-v2"] if os.uname().machine == "x86_64" else [])
+    flags = ["-O3", *extra_cflags] + (["-fopenmp"] if openmp else []) + (["-march=x86-64-v2"] if os.uname().machine == "x86_64" else [])
     try:
         from torch.utils.cpp_extension import _get_build_directory, load
 

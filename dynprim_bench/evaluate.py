@@ -3,7 +3,7 @@
     python -m dynprim_bench.evaluate method=rigid object=door
     python -m dynprim_bench.evaluate method=dprism object=all metrics=[tracking,mesh]
     python -m dynprim_bench.evaluate method=rigid object=door camera_path=orbit   # data/door-orbit
-    python -m dynprim_bench.evaluate -m method=static,rigid object=door,pliers   # joblib multirun
+    python -m dynprim_bench.evaluate -m method=static,rigid object=door,pliers   # multirun, one job at a time
 
 Writes results/<method>/<sequence>/{metrics.json, per_frame.csv, per_frame.png}, <sequence> being
 the folder name (`door`, `door-orbit`). A result made from another dataset (meta.json fingerprint)
@@ -29,7 +29,7 @@ from omegaconf import MISSING, OmegaConf
 from . import __version__, plan_view
 from .adapters import available_methods, make_method, method_class
 from .errors import BenchmarkError
-from .harness import MeshConfig, RenderConfig, TrackingConfig, evaluate
+from .harness import MESH_VARIANTS, MeshConfig, RenderConfig, TrackingConfig, evaluate
 from .io import save_figure, write_csv, write_json
 from .names import DEFAULT_REGIME, METRIC_GROUPS, OBJECTS, REGIMES, SCHEMA_VERSION, sequence_name, suggest
 from .sequence import dataset_fingerprint, load_sequence
@@ -58,7 +58,10 @@ class EvaluateConfig:
     render: RenderConfig = field(default_factory=RenderConfig)
     hydra: Any = field(default_factory=lambda: {
         "run": {"dir": "."}, "output_subdir": None,
-        "sweep": {"dir": "outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}", "subdir": "${hydra.job.num}"}})
+        "sweep": {"dir": "outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}", "subdir": "${hydra.job.num}"},
+        # one multirun job at a time: each takes every core (threads), so parallel jobs would
+        # oversubscribe them; hydra.launcher.n_jobs=2 threads=1 runs two single-threaded jobs
+        "launcher": {"n_jobs": 1}})
 
 
 def _register_configs(chosen: set[str]) -> None:
@@ -138,7 +141,7 @@ def validate_config(cfg) -> None:
     from .metrics.lpips import BACKBONES
 
     check_metric_groups(cfg.metrics)
-    choices = {"mesh.variant": (cfg.mesh.variant, ("surface", "dgmesh")),
+    choices = {"mesh.variant": (cfg.mesh.variant, MESH_VARIANTS),
                "mesh.emd_solver": (cfg.mesh.emd_solver, ("auto",) + EMD_SOLVERS),
                "render.split": (cfg.render.split, ("test", "val", "train"))}
     choices.update({"render.lpips": (b, BACKBONES) for b in cfg.render.lpips})
@@ -146,7 +149,9 @@ def validate_config(cfg) -> None:
         if value not in allowed:
             raise BenchmarkError(f"unknown {key} {value!r}{suggest(value, allowed)} ({', '.join(allowed)})")
     positive = {"tracking.n_points": cfg.tracking.n_points, "mesh.cd_samples": cfg.mesh.cd_samples,
-                "mesh.emd_samples": cfg.mesh.emd_samples, "mesh.emd_stride": cfg.mesh.emd_stride}
+                "mesh.emd_stride": cfg.mesh.emd_stride}
+    if cfg.mesh.emd_samples is not None:
+        positive["mesh.emd_samples"] = cfg.mesh.emd_samples
     if cfg.threads is not None:
         positive["threads"] = cfg.threads
     for key, value in positive.items():

@@ -7,6 +7,7 @@ metric reported as not applicable with the reason.
 from __future__ import annotations
 
 import time
+from typing import Optional
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,11 +30,14 @@ class TrackingConfig:
     save_errors: bool = False  # keep each (time, point) error for the viewer (per_point_errors.npz)
 
 
+MESH_VARIANTS = ("surface", "dgmesh", "raycast")
+
+
 @dataclass
 class MeshConfig:
-    variant: str = "surface"  # "surface": area-weighted samples; "dgmesh": raw vertices as DG-Mesh
+    variant: str = "surface"  # surface: on area-weighted samples; raycast: CD to the exact surfaces (open3d); dgmesh: DG-Mesh's protocol
     cd_samples: int = 20_000  # samples per mesh for the surface variant
-    emd_samples: int = 2048  # M samples per mesh for EMD
+    emd_samples: Optional[int] = None  # M samples per mesh for EMD (None: 2048 surface, 8192 dgmesh)
     emd_stride: int = 1  # score EMD on every k-th frame
     emd_solver: str = "auto"  # auto (auction where it builds, else pot) | auction | pot | lsa (metrics.geometry)
     seed: int = 0
@@ -179,30 +183,42 @@ def score_meshes(seq: Sequence, method: Method, cfg: MeshConfig, result: Result,
         raise PredictionError(f"method {method.name!r}: meshes() faces must be [F, 3] indices into {verts.shape[1]} vertices")
 
     result.meshes = (verts, faces)
-    if cfg.variant not in ("surface", "dgmesh"):
-        raise BenchmarkError(f"unknown mesh.variant {cfg.variant!r} (surface or dgmesh)")
+    if cfg.variant not in MESH_VARIANTS:
+        raise BenchmarkError(f"unknown mesh.variant {cfg.variant!r} ({', '.join(MESH_VARIANTS)})")
+    if cfg.variant == "raycast":
+        from .metrics import surface_distance
+
+        if not surface_distance.available():
+            raise BenchmarkError("mesh.variant=raycast needs open3d (pip install open3d-cpu)")
     stride = max(1, cfg.emd_stride)
-    solver = resolve_emd_solver(cfg.emd_solver)
+    dgmesh = cfg.variant == "dgmesh"
+    solver = "approxmatch" if dgmesh else resolve_emd_solver(cfg.emd_solver)
+    if dgmesh:
+        from .metrics import approxmatch
+
+        approxmatch.load()  # built here, once, before any worker
     jobs = (delayed(_frame_distances)(verts[i], faces, seq.gt_vertices[i], seq.gt_faces, cfg, solver, i % stride == 0)
             for i in range(len(seq.times)))
-    out = Parallel(n_jobs=cfg.n_jobs)(tqdm(jobs, total=len(seq.times), desc="CD_d/EMD_d", disable=not progress, leave=False))
+    out = Parallel(n_jobs=1 if dgmesh else cfg.n_jobs)(tqdm(jobs, total=len(seq.times), desc="CD_d/EMD_d", disable=not progress, leave=False))
     cds = [cd for cd, _, _ in out]
     emd_frames = [i for i, (_, emd, _) in enumerate(out) if emd is not None]
     emds = [out[i][1] for i in emd_frames]
-    bound = max((out[i][2] for i in emd_frames), default=0.0)
+    bound = None if dgmesh else max((out[i][2] for i in emd_frames), default=0.0)
     result.metrics["CD_d_1e-3"] = float(np.mean(cds) * 1e3)
     result.metrics["EMD_d"] = float(np.mean(emds))
     result.per_frame["CD_d_1e-3"] = np.array(cds) * 1e3
     emd_col = np.full(len(seq.times), np.nan)
     emd_col[emd_frames] = emds
     result.per_frame["EMD_d"] = emd_col
-    result.extra["mesh"] = {"variant": cfg.variant, "cd_samples": cfg.cd_samples if cfg.variant == "surface" else "vertices",
-                            "emd_samples": cfg.emd_samples, "emd_stride": cfg.emd_stride,
+    result.extra["mesh"] = {"variant": cfg.variant, "cd_samples": "vertices" if dgmesh else cfg.cd_samples,
+                            "emd_samples": emd_samples(cfg), "emd_stride": cfg.emd_stride,
                             "emd_solver": EMD_SOLVER_NAMES[solver], "emd_bound": bound,
                             "n_vertices": int(verts.shape[1]), "n_faces": int(len(faces))}
 
 
-EMD_SOLVER_NAMES = {"lsa": "scipy.optimize.linear_sum_assignment (exact)",
+EMD_SOLVER_NAMES = {"approxmatch": "DG-Mesh's emd_approx_cuda (approxmatch.cu, annealed soft matching), CPU port; "
+                                   "pred and GT sampled independently",
+                    "lsa": "scipy.optimize.linear_sum_assignment (exact)",
                     "pot": "POT ot.emd network simplex (exact)",
                     "auction": "auction with eps-scaling, compiled C++ (certified: at most emd_bound above the exact EMD)"}
 
@@ -222,19 +238,43 @@ def resolve_emd_solver(name: str) -> str:
     return name
 
 
+def emd_samples(cfg: MeshConfig) -> int:
+    return cfg.emd_samples or (8192 if cfg.variant == "dgmesh" else 2048)
+
+
 def _frame_distances(pred_v, pred_f, gt_v, gt_f, cfg: MeshConfig, solver: str,
                      with_emd: bool) -> tuple[float, float | None, float | None]:
-    """CD, EMD and EMD's certified bound of one frame; pred and GT are sampled with the same seed,
-    so equal meshes give 0."""
+    """CD, EMD and EMD's bound of one frame.
+
+    surface: CD on cd_samples and the exact EMD on emd_samples area-weighted samples; pred and GT
+    are sampled with the same seed, so equal meshes give exactly 0. dgmesh: DG-Mesh's
+    `mesh_evaluation.py` on meshes as trimesh loads them (process=True: duplicate vertices merged):
+    CD on their vertices, EMD = its approxmatch on 8192 samples of each, drawn independently (its
+    `mesh.sample` is unseeded; here seed and seed + 1), no bound. raycast: as surface, but each
+    CD sample's distance is to the other mesh's exact surface (open3d), not to its samples."""
     if cfg.variant == "dgmesh":
-        cd = geometry.chamfer_distance(pred_v, gt_v)
+        pred, gt = geometry.loaded_like_trimesh(pred_v, pred_f), geometry.loaded_like_trimesh(gt_v, gt_f)
+        cd = geometry.chamfer_distance(pred.vertices, gt.vertices)
+        if not with_emd:
+            return cd, None, None
+        from .metrics.approxmatch import approx_emd
+
+        n = emd_samples(cfg)
+        return cd, approx_emd(geometry.surface_points(gt.vertices, gt.faces, n, cfg.seed),
+                              geometry.surface_points(pred.vertices, pred.faces, n, cfg.seed + 1)), None
+    pred_s = geometry.surface_points(pred_v, pred_f, cfg.cd_samples, cfg.seed)
+    gt_s = geometry.surface_points(gt_v, gt_f, cfg.cd_samples, cfg.seed)
+    if cfg.variant == "raycast":
+        from .metrics.surface_distance import chamfer_to_surface
+
+        cd = chamfer_to_surface(pred_s, pred_v, pred_f, gt_s, gt_v, gt_f)
     else:
-        cd = geometry.chamfer_distance(geometry.surface_points(pred_v, pred_f, cfg.cd_samples, cfg.seed),
-                                       geometry.surface_points(gt_v, gt_f, cfg.cd_samples, cfg.seed))
+        cd = geometry.chamfer_distance(pred_s, gt_s)
     if not with_emd:
         return cd, None, None
-    emd, bound = geometry.earth_movers_distance_bounded(geometry.surface_points(pred_v, pred_f, cfg.emd_samples, cfg.seed),
-                                                        geometry.surface_points(gt_v, gt_f, cfg.emd_samples, cfg.seed), solver)
+    n = emd_samples(cfg)
+    emd, bound = geometry.earth_movers_distance_bounded(geometry.surface_points(pred_v, pred_f, n, cfg.seed),
+                                                        geometry.surface_points(gt_v, gt_f, n, cfg.seed), solver)
     return cd, emd, bound
 
 

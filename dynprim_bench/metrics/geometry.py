@@ -96,6 +96,12 @@ def earth_movers_distance_bounded(a: np.ndarray, b: np.ndarray, solver: str = "p
     return float(np.sum(plan * cost) * len(a) / n), 0.0
 
 
+def loaded_like_trimesh(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
+    """The mesh as `trimesh.load` gives it by default (process=True: duplicate vertices merged),
+    which is what DG-Mesh's evaluation scores."""
+    return trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces), process=True)
+
+
 def surface_points(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int) -> np.ndarray:
     """n area-weighted surface samples [n, 3] of one mesh (trimesh, integer seed)."""
     mesh = trimesh.Trimesh(vertices, faces, process=False)
