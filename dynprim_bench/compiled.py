@@ -68,3 +68,19 @@ def build_extension(name: str, source: Path, what: str, fallback: str, openmp: b
         log.warning("%s unavailable (%s); %s", what, reason, fallback)
         print(f"note: {what} unavailable ({reason}); {fallback}")
         return None, reason
+
+
+class Extension:
+    """A compiled part built at its first `load()` (once per process): `load()` returns the module,
+    or None with the reason in `failed` after one printed line (the caller falls back)."""
+
+    def __init__(self, name: str, source: Path, what: str, fallback: str, openmp: bool = False, extra_cflags=()):
+        self._build = (name, source, what, fallback, openmp, tuple(extra_cflags))
+        self.module = None
+        self.failed: str | None = None
+
+    def load(self):
+        if self.module is None and self.failed is None:
+            name, source, what, fallback, openmp, extra = self._build
+            self.module, self.failed = build_extension(name, source, what, fallback, openmp, extra)
+        return self.module

@@ -63,3 +63,14 @@ def test_bad_query_files_and_answers_are_named(tmp_path):
     with pytest.raises(ValueError, match=r"\[T, N, 3\]"):
         common.write_tracks(tmp_path / "a.npz", [0.0, 1.0], np.zeros((1, 2, 3)))
     assert not (tmp_path / "a.npz").exists()
+
+
+@pytest.mark.parametrize("script", ["som", "dgmesh", "movingparts"])
+def test_scripts_outside_the_peers_environment_say_so(script, tmp_path):
+    import subprocess
+    model_flag = "--model" if script == "dgmesh" else "--ckpt"
+    run = subprocess.run([sys.executable, f"baselines/export/{script}.py", "--repo", str(tmp_path), model_flag, "x",
+                          "--queries", "q.npz", "--out", str(tmp_path / "o.npz")],
+                         capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1])
+    assert run.returncode != 0 and "cannot import" in run.stderr and "Traceback" not in run.stderr
+    assert not (tmp_path / "o.npz").exists()

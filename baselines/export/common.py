@@ -58,3 +58,32 @@ def write_tracks(path, times: np.ndarray, points: np.ndarray) -> Path:
         np.savez(f, times=times, points=points)
     os.replace(tmp, path)
     return path
+
+
+def parse_args(doc: str, argv, model: tuple[str, str], repo_help: str, flags: tuple = ()):
+    """The scripts' shared command line: --repo (put first on sys.path), the model flag
+    (`model` = (flag, help)), --queries, --out, and `flags` (store_true: (flag, help))."""
+    import argparse
+    import sys
+
+    p = argparse.ArgumentParser(description=doc.split("\n")[0])
+    p.add_argument("--repo", required=True, help=repo_help)
+    p.add_argument(model[0], required=True, help=model[1])
+    p.add_argument("--queries", required=True, help="queries/<sequence>.npz from python -m dynprim_bench.export_queries")
+    p.add_argument("--out", required=True, help="the tracks file to write (score it with method=tracks)")
+    for flag, help_ in flags:
+        p.add_argument(flag, action="store_true", help=help_)
+    args = p.parse_args(argv)
+    sys.path.insert(0, args.repo)
+    return args
+
+
+def import_peer(module: str, repo: str):
+    """The peer's module, or one line naming what is missing (the script runs in its environment)."""
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise SystemExit(f"error: cannot import {module} from --repo {repo} ({exc}); run this inside that method's "
+                         "own environment, with --repo its checkout") from None

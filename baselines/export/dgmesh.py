@@ -14,27 +14,20 @@ of the run's config (D-NeRF-style synthetic data: is_blender true).
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import load_queries, write_tracks  # noqa: E402
+from common import import_peer, load_queries, parse_args, write_tracks  # noqa: E402
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--repo", required=True, help="the dgmesh/ folder of a DG-Mesh checkout (put on sys.path)")
-    p.add_argument("--model", required=True, help="the run's model_path (holds deform/ and deform_back/)")
-    p.add_argument("--queries", required=True)
-    p.add_argument("--out", required=True)
-    p.add_argument("--is-6dof", action="store_true")
-    p.add_argument("--not-blender", action="store_true", help="the run used is_blender false")
-    args = p.parse_args(argv)
-    sys.path.insert(0, args.repo)
+    args = parse_args(__doc__, argv, ("--model", "the run's model_path (holds deform/ and deform_back/)"),
+                      "the dgmesh/ folder of a DG-Mesh checkout",
+                      (("--is-6dof", "the run used is_6dof"), ("--not-blender", "the run used is_blender false")))
     import numpy as np
     import torch
-    from scene import DeformModelNormal
+    DeformModelNormal = import_peer("scene", args.repo).DeformModelNormal
 
     q = load_queries(args.queries)
     nets = {}

@@ -14,27 +14,20 @@ transforms' `time`, as ours.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import load_queries, write_tracks  # noqa: E402
+from common import import_peer, load_queries, parse_args, write_tracks  # noqa: E402
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--repo", required=True, help="MovingParts checkout (put on sys.path)")
-    p.add_argument("--ckpt", required=True)
-    p.add_argument("--queries", required=True)
-    p.add_argument("--out", required=True)
-    args = p.parse_args(argv)
-    sys.path.insert(0, args.repo)
+    args = parse_args(__doc__, argv, ("--ckpt", "<log>/<exp>.th written by its train.py"), "a MovingParts checkout")
     from argparse import Namespace
 
     import numpy as np
     import torch
-    import model as mp
+    mp = import_peer("model", args.repo)
 
     q = load_queries(args.queries)
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")

@@ -14,25 +14,18 @@ world is ours).
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import follow_anchors, load_queries, write_tracks  # noqa: E402
+from common import follow_anchors, import_peer, load_queries, parse_args, write_tracks  # noqa: E402
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--repo", required=True, help="shape-of-motion checkout (put on sys.path)")
-    p.add_argument("--ckpt", required=True)
-    p.add_argument("--queries", required=True)
-    p.add_argument("--out", required=True)
-    args = p.parse_args(argv)
-    sys.path.insert(0, args.repo)
+    args = parse_args(__doc__, argv, ("--ckpt", "<work_dir>/checkpoints/last.ckpt"), "a shape-of-motion checkout")
     import numpy as np
     import torch
-    from flow3d.scene_model import SceneModel
+    SceneModel = import_peer("flow3d.scene_model", args.repo).SceneModel
 
     q = load_queries(args.queries)
     device = "cuda" if torch.cuda.is_available() else "cpu"

@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..compiled import Extension
+
 LEVELS = tuple(-(4.0 ** j) for j in range(7, -2, -1)) + (0.0,)  # j = 7 .. -1, then 0 (the CUDA loop's j = -2)
 
 
@@ -58,19 +60,9 @@ def approxmatch_reference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return match
 
 
-_module = None
-_failed: str | None = None
-
-
-def load():
-    global _module, _failed
-    if _module is None and _failed is None:
-        from ..compiled import build_extension
-
-        _module, _failed = build_extension("dynprim_approxmatch", Path(__file__).with_name("csrc") / "approxmatch.cpp",
-                                           "compiled approxmatch", "DG-Mesh's EMD uses numpy (slower)", openmp=True,
-                                           extra_cflags=["-fno-math-errno"])
-    return _module
+_EXTENSION = Extension("dynprim_approxmatch", Path(__file__).with_name("csrc") / "approxmatch.cpp",
+                       "compiled approxmatch", "DG-Mesh's EMD uses numpy (slower)", openmp=True)
+load = _EXTENSION.load
 
 
 def approx_emd(a: np.ndarray, b: np.ndarray) -> float:

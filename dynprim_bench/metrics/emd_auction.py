@@ -16,19 +16,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..compiled import build_extension
+from ..compiled import Extension
 
-_module = None
-_failed: str | None = None
 EPS_END = 1e-9  # scene units: the certified bound on the mean matched distance's excess
-
-
-def load():
-    global _module, _failed
-    if _module is None and _failed is None:
-        _module, _failed = build_extension("dynprim_emd_auction", Path(__file__).with_name("csrc") / "auction.cpp",
-                                           "compiled EMD auction solver", "EMD uses POT")
-    return _module
+_EXTENSION = Extension("dynprim_emd_auction", Path(__file__).with_name("csrc") / "auction.cpp",
+                       "compiled EMD auction solver", "EMD uses POT")
+load = _EXTENSION.load
 
 
 def available() -> bool:
@@ -43,7 +36,7 @@ def auction_assignment(cost: np.ndarray, eps_end: float = EPS_END) -> tuple[np.n
     eps = max |cost| / 4 and divide it by 6 down to eps_end."""
     module = load()
     if module is None:
-        raise RuntimeError(f"compiled EMD auction solver unavailable ({_failed})")
+        raise RuntimeError(f"compiled EMD auction solver unavailable ({_EXTENSION.failed})")
     C = torch.from_numpy(np.ascontiguousarray(cost, dtype=np.float64))
     scale = float(C.abs().max()) if C.numel() else 0.0
     if scale <= 0:  # every cost 0 (or no rows): any assignment is optimal

@@ -10,22 +10,15 @@ from pathlib import Path
 
 import torch
 
-from dynprim_bench.compiled import build_extension
+from dynprim_bench.compiled import Extension
 
 from .camera import Camera
 from .silhouette_torch import CUTOFF, _project_faces, face_tile_lists
 from .splat_torch import Projected, tile_lists
 
-_module = None
-_failed: str | None = None
-
-
-def load():
-    global _module, _failed
-    if _module is None and _failed is None:
-        _module, _failed = build_extension("dprism_cpu_kernels", Path(__file__).with_name("csrc") / "cpu_kernels.cpp",
-                                           "D-Prism compiled CPU kernels", "using the pure-PyTorch renderers", openmp=True)
-    return _module
+_EXTENSION = Extension("dprism_cpu_kernels", Path(__file__).with_name("csrc") / "cpu_kernels.cpp",
+                       "D-Prism compiled CPU kernels", "using the pure-PyTorch renderers", openmp=True)
+load = _EXTENSION.load
 
 
 def available() -> bool:
@@ -36,7 +29,7 @@ class _Splat(torch.autograd.Function):
     @staticmethod
     def forward(ctx, means2d, conics, opac, colours, lists, bg, H, W, tile):
         args = [t.contiguous().float() for t in (means2d, conics, opac, colours)]
-        image, final_T, n_contrib = _module.splat_forward(*args, lists.contiguous(), bg.contiguous().float(), H, W, tile)
+        image, final_T, n_contrib = _EXTENSION.module.splat_forward(*args, lists.contiguous(), bg.contiguous().float(), H, W, tile)
         ctx.save_for_backward(*args, lists, bg, final_T, n_contrib)
         ctx.dims = (H, W, tile)
         return image, 1 - final_T
@@ -45,7 +38,7 @@ class _Splat(torch.autograd.Function):
     def backward(ctx, grad_image, grad_alpha):
         means2d, conics, opac, colours, lists, bg, final_T, n_contrib = ctx.saved_tensors
         H, W, tile = ctx.dims
-        g = _module.splat_backward(means2d, conics, opac, colours, lists, bg.float(), final_T, n_contrib,
+        g = _EXTENSION.module.splat_backward(means2d, conics, opac, colours, lists, bg.float(), final_T, n_contrib,
                                    grad_image.contiguous(), grad_alpha.contiguous(), H, W, tile)
         return g[0], g[1], g[2], g[3], None, None, None, None, None
 
@@ -54,7 +47,7 @@ class _Silhouette(torch.autograd.Function):
     @staticmethod
     def forward(ctx, tri, group, alpha, lists, sigma, H, W, tile):
         tri, alpha, group = tri.contiguous().float(), alpha.contiguous().float(), group.contiguous().long()
-        mask = _module.silhouette_forward(tri, group, alpha, lists.contiguous(), sigma, H, W, tile)
+        mask = _EXTENSION.module.silhouette_forward(tri, group, alpha, lists.contiguous(), sigma, H, W, tile)
         ctx.save_for_backward(tri, group, alpha, lists, mask)
         ctx.dims = (sigma, H, W, tile)
         return mask
@@ -63,7 +56,7 @@ class _Silhouette(torch.autograd.Function):
     def backward(ctx, grad_mask):
         tri, group, alpha, lists, mask = ctx.saved_tensors
         sigma, H, W, tile = ctx.dims
-        d_tri, d_alpha = _module.silhouette_backward(tri, group, alpha, lists, sigma, mask, grad_mask.contiguous(), H, W, tile)
+        d_tri, d_alpha = _EXTENSION.module.silhouette_backward(tri, group, alpha, lists, sigma, mask, grad_mask.contiguous(), H, W, tile)
         return d_tri, None, d_alpha, None, None, None, None, None
 
 
