@@ -55,9 +55,9 @@ def clear_stale_lock(lock: Path, now: float | None = None) -> str | None:
     return note
 
 
-def build_extension(name: str, source: Path, what: str, fallback: str, openmp: bool = False, extra_cflags=()):
+def build_extension(name: str, source: Path, what: str, fallback: str, openmp: bool = False):
     """-> (module, None), or (None, reason) after printing `note: <what> unavailable (<reason>); <fallback>`."""
-    flags = ["-O3", *extra_cflags] + (["-fopenmp"] if openmp else []) + (["-march=x86-64-v2"] if os.uname().machine == "x86_64" else [])
+    flags = ["-O3"] + (["-fopenmp"] if openmp else []) + (["-march=x86-64-v2"] if os.uname().machine == "x86_64" else [])
     try:
         from torch.utils.cpp_extension import _get_build_directory, load
 
@@ -74,13 +74,12 @@ class Extension:
     """A compiled part built at its first `load()` (once per process): `load()` returns the module,
     or None with the reason in `failed` after one printed line (the caller falls back)."""
 
-    def __init__(self, name: str, source: Path, what: str, fallback: str, openmp: bool = False, extra_cflags=()):
-        self._build = (name, source, what, fallback, openmp, tuple(extra_cflags))
+    def __init__(self, name: str, source: Path, what: str, fallback: str, openmp: bool = False):
+        self._build = (name, source, what, fallback, openmp)
         self.module = None
         self.failed: str | None = None
 
     def load(self):
         if self.module is None and self.failed is None:
-            name, source, what, fallback, openmp, extra = self._build
-            self.module, self.failed = build_extension(name, source, what, fallback, openmp, extra)
+            self.module, self.failed = build_extension(*self._build)
         return self.module

@@ -29,7 +29,7 @@ from omegaconf import MISSING, OmegaConf
 from . import __version__, plan_view
 from .adapters import available_methods, make_method, method_class
 from .errors import BenchmarkError
-from .harness import MESH_VARIANTS, MeshConfig, RenderConfig, TrackingConfig, evaluate
+from .harness import MESH_VARIANTS, MeshConfig, RenderConfig, TrackingConfig, check_mesh_variant, evaluate
 from .io import save_figure, write_csv, write_json
 from .names import DEFAULT_REGIME, METRIC_GROUPS, OBJECTS, REGIMES, SCHEMA_VERSION, sequence_name, suggest
 from .sequence import dataset_fingerprint, load_sequence
@@ -148,6 +148,8 @@ def validate_config(cfg) -> None:
     for key, (value, allowed) in choices.items():
         if value not in allowed:
             raise BenchmarkError(f"unknown {key} {value!r}{suggest(value, allowed)} ({', '.join(allowed)})")
+    if "mesh" in cfg.metrics:
+        check_mesh_variant(cfg.mesh.variant)  # raycast without open3d: say so before anything is fitted
     positive = {"tracking.n_points": cfg.tracking.n_points, "mesh.cd_samples": cfg.mesh.cd_samples,
                 "mesh.emd_stride": cfg.mesh.emd_stride}
     if cfg.mesh.emd_samples is not None:

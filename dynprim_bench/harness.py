@@ -7,9 +7,9 @@ metric reported as not applicable with the reason.
 from __future__ import annotations
 
 import time
-from typing import Optional
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 from joblib import Parallel, delayed
@@ -183,20 +183,10 @@ def score_meshes(seq: Sequence, method: Method, cfg: MeshConfig, result: Result,
         raise PredictionError(f"method {method.name!r}: meshes() faces must be [F, 3] indices into {verts.shape[1]} vertices")
 
     result.meshes = (verts, faces)
-    if cfg.variant not in MESH_VARIANTS:
-        raise BenchmarkError(f"unknown mesh.variant {cfg.variant!r} ({', '.join(MESH_VARIANTS)})")
-    if cfg.variant == "raycast":
-        from .metrics import surface_distance
-
-        if not surface_distance.available():
-            raise BenchmarkError("mesh.variant=raycast needs open3d (pip install open3d-cpu)")
+    check_mesh_variant(cfg.variant)
     stride = max(1, cfg.emd_stride)
     dgmesh = cfg.variant == "dgmesh"
     solver = "approxmatch" if dgmesh else resolve_emd_solver(cfg.emd_solver)
-    if dgmesh:
-        from .metrics import approxmatch
-
-        approxmatch.load()  # built here, once, before any worker
     jobs = (delayed(_frame_distances)(verts[i], faces, seq.gt_vertices[i], seq.gt_faces, cfg, solver, i % stride == 0)
             for i in range(len(seq.times)))
     out = Parallel(n_jobs=1 if dgmesh else cfg.n_jobs)(tqdm(jobs, total=len(seq.times), desc="CD_d/EMD_d", disable=not progress, leave=False))
@@ -236,6 +226,17 @@ def resolve_emd_solver(name: str) -> str:
     if name not in geometry.EMD_SOLVERS:
         raise BenchmarkError(f"unknown mesh.emd_solver {name!r} (auto, {', '.join(geometry.EMD_SOLVERS)})")
     return name
+
+
+def check_mesh_variant(variant: str) -> None:
+    """BenchmarkError unless the variant is known and can run here (raycast needs open3d)."""
+    if variant not in MESH_VARIANTS:
+        raise BenchmarkError(f"unknown mesh.variant {variant!r} ({', '.join(MESH_VARIANTS)})")
+    if variant == "raycast":
+        from .metrics import surface_distance
+
+        if not surface_distance.available():
+            raise BenchmarkError("mesh.variant=raycast needs open3d (pip install open3d-cpu)")
 
 
 def emd_samples(cfg: MeshConfig) -> int:
