@@ -27,7 +27,7 @@ from .names import DEFAULT_REGIME, METRIC_GROUPS, METRIC_INFO, OBJECTS, REGIMES
 from .sequence import dataset_fingerprint
 
 COLUMNS = ["source", "method", "object", "camera_path", "metric", "value", "higher_is_better",
-           "omega_deg_per_frame", "Omega", "dataset"]
+           "omega_deg_per_frame", "Omega", "dataset", "note"]
 PAPER_REGIME = DEFAULT_REGIME  # the regime the paper's rows are shown beside
 
 
@@ -78,15 +78,21 @@ def check_one_dataset(records: list[dict]) -> None:
 
 
 def result_rows(records: list[dict]) -> pd.DataFrame:
+    """One row per scored metric; a metric the method could not answer is a row with an empty value
+    and its not_applicable reason in `note` (so "rigid has no joints" is visible, not missing)."""
     rows = []
     for record in records:
         emf = record.get("sequence", {}).get("emf") or {}
+        reasons = record.get("not_applicable") or {}
         for metric, value in record["metrics"].items():
-            if value is not None:
-                rows.append({"source": "dynprim-bench", "method": record["method"], "object": record["object"],
-                             "camera_path": record.get("camera_path", "orbit"), "metric": metric, "value": float(value),
-                             "omega_deg_per_frame": emf.get("omega_deg_per_frame"), "Omega": emf.get("Omega"),
-                             "dataset": record.get("sequence", {}).get("fingerprint")})
+            if value is None and metric not in reasons:
+                continue
+            rows.append({"source": "dynprim-bench", "method": record["method"], "object": record["object"],
+                         "camera_path": record.get("camera_path", "orbit"), "metric": metric,
+                         "value": float("nan") if value is None else float(value),
+                         "omega_deg_per_frame": emf.get("omega_deg_per_frame"), "Omega": emf.get("Omega"),
+                         "dataset": record.get("sequence", {}).get("fingerprint"),
+                         "note": reasons.get(metric) if value is None else None})
     return pd.DataFrame(rows, columns=[c for c in COLUMNS if c != "higher_is_better"])
 
 
@@ -114,6 +120,16 @@ def _emf_table(sub: pd.DataFrame) -> str:
     return emf.to_markdown(index=False, floatfmt=".3g")
 
 
+def _notes(m: pd.DataFrame) -> list[str]:
+    """'– = not applicable' lines under a metric table: method, reason, objects."""
+    noted = m.dropna(subset=["note"])
+    if noted.empty:
+        return []
+    lines = [f"- {method}: {note} ({', '.join(_object_order(set(g['object'])))})"
+             for (method, note), g in noted.groupby(["method", "note"], sort=True)]
+    return ["Not applicable (–):", ""] + lines + [""]
+
+
 def markdown(table: pd.DataFrame) -> str:
     out = ["# Leaderboard", "", "Built by `python -m dynprim_bench.leaderboard` from the result files. `paper` rows are "
            "the D-Prism paper's numbers on its own data (not ours), shown beside the hemisphere regime. omega: mean "
@@ -135,11 +151,12 @@ def markdown(table: pd.DataFrame) -> str:
                 if m.empty:
                     continue
                 arrow = "higher is better" if METRIC_INFO[metric]["higher_is_better"] else "lower is better"
-                pivot = m.pivot_table(index=["source", "method"], columns="object", values="value", aggfunc="first")
+                pivot = m.groupby(["source", "method", "object"])["value"].first().unstack("object")
                 pivot = pivot.reindex(columns=_object_order(pivot.columns))
                 flat = pivot.reset_index()
                 flat = flat.astype(object).where(flat.notna(), None)  # tabulate shows None as missingval
                 out += [f"### {metric} ({group}, {arrow})", "", flat.to_markdown(index=False, floatfmt=".4g", missingval="–"), ""]
+                out += _notes(m)
     return "\n".join(out) + "\n"
 
 

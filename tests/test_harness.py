@@ -211,6 +211,24 @@ def test_cli_end_to_end_and_leaderboard(tiny_door, tmp_path):
     assert epe.higher_is_better.eq(False).all()
 
 
+def test_leaderboard_shows_not_applicable_metrics_with_their_reason(tmp_path):
+    from dynprim_bench.leaderboard import markdown
+    for method, value, reasons in (("oracle", 0.0, {}), ("rigid", None, {"joint_axis_err_deg": "rigid gives no joints"})):
+        folder = tmp_path / method / "door"
+        folder.mkdir(parents=True)
+        record = {"method": method, "object": "door", "camera_path": "hemisphere",
+                  "metrics": {"joint_axis_err_deg": value, "EPE": None}, "not_applicable": reasons}
+        (folder / "metrics.json").write_text(json.dumps(record))
+    table = build_leaderboard(tmp_path, include_paper=False)
+    assert set(table.metric) == {"joint_axis_err_deg"}  # EPE was not scored (null without a reason): no row
+    rigid = table[table.method == "rigid"].iloc[0]
+    assert np.isnan(rigid.value) and rigid.note == "rigid gives no joints"
+    assert table[table.method == "oracle"].iloc[0].value == 0.0
+    text = markdown(table)
+    assert "| dynprim-bench | rigid    |      – |" in text
+    assert "- rigid: rigid gives no joints (door)" in text
+
+
 def test_cli_bad_input_exits_2(tiny_door, tmp_path):
     proc = _cli("method=stattic", "object=door", f"data_dir={tiny_door.parent}")
     assert proc.returncode == 2 and "unknown method 'stattic'" in proc.stderr and "static" in proc.stderr
