@@ -14,6 +14,7 @@ import os
 import sys
 
 _CHOSEN: dict | None = None
+_WRITTEN: str | None = None  # the OMP_NUM_THREADS this module set (not the user's: a multirun's next job must not read it as theirs)
 
 
 def available_cores() -> int:
@@ -27,9 +28,11 @@ def configure_threads(requested: int | None = None) -> dict:
     """Set torch's intra-op threads (and OMP_NUM_THREADS for OpenMP code started later) to
     `requested`, else $OMP_NUM_THREADS, else available_cores(). Returns what was chosen and why,
     for logs and metrics.json. Call before importing torch so that the wait policy applies."""
-    global _CHOSEN
+    global _CHOSEN, _WRITTEN
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     env = os.environ.get("OMP_NUM_THREADS")
+    if env is not None and env == _WRITTEN:
+        env = None
     if requested:
         n, source = int(requested), "threads="
     elif env and env.strip().isdigit() and int(env) > 0:
@@ -37,6 +40,7 @@ def configure_threads(requested: int | None = None) -> dict:
     else:
         n, source = available_cores(), "available cores"
     os.environ["OMP_NUM_THREADS"] = str(n)  # torch reads it when it is imported later
+    _WRITTEN = None if source == "OMP_NUM_THREADS" else str(n)
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(n)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0

@@ -276,6 +276,8 @@ def test_threads_follow_omp_num_threads_and_are_recorded(monkeypatch):
         assert info["threads"] == 1 and info["source"] == "OMP_NUM_THREADS" and torch.get_num_threads() == 1
         info = threads.configure_threads(2)
         assert info["threads"] == 2 and info["source"] == "threads=" and torch.get_num_threads() == 2
+        info = threads.configure_threads()  # a multirun's next job: the "2" written above is not the user's
+        assert info["source"] == "available cores" and info["threads"] == threads.available_cores()
         monkeypatch.delenv("OMP_NUM_THREADS")
         info = threads.configure_threads()
         assert info["source"] == "available cores" and info["threads"] == threads.available_cores()
