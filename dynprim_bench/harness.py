@@ -20,6 +20,7 @@ from .errors import BenchmarkError, InconsistentTopologyError, NotApplicable, Pr
 from .metrics import geometry, image, tracking
 from .names import METRIC_GROUPS, suggest
 from .sequence import Sequence
+from .threads import chosen as chosen_threads
 
 
 @dataclass
@@ -41,7 +42,16 @@ class MeshConfig:
     emd_stride: int = 1  # score EMD on every k-th frame
     emd_solver: str = "auto"  # auto (auction where it builds, else pot) | auction | pot | lsa (metrics.geometry)
     seed: int = 0
-    n_jobs: int = -1  # processes for EMD frames (joblib)
+    n_jobs: Optional[int] = None  # processes for CD/EMD frames (joblib); None: the run's thread count (threads=)
+
+
+def mesh_processes(cfg: MeshConfig) -> int:
+    """Processes that score mesh frames: `cfg.n_jobs` if set, else the thread count the run chose
+    (so `threads=1` means one process, not one per core), else every core (-1)."""
+    if cfg.n_jobs is not None:
+        return cfg.n_jobs
+    info = chosen_threads()
+    return info["threads"] if info else -1
 
 
 @dataclass
@@ -189,7 +199,7 @@ def score_meshes(seq: Sequence, method: Method, cfg: MeshConfig, result: Result,
     solver = "approxmatch" if dgmesh else resolve_emd_solver(cfg.emd_solver)
     jobs = (delayed(_frame_distances)(verts[i], faces, seq.gt_vertices[i], seq.gt_faces, cfg, solver, i % stride == 0)
             for i in range(len(seq.times)))
-    out = Parallel(n_jobs=1 if dgmesh else cfg.n_jobs)(tqdm(jobs, total=len(seq.times), desc="CD_d/EMD_d", disable=not progress, leave=False))
+    out = Parallel(n_jobs=1 if dgmesh else mesh_processes(cfg))(tqdm(jobs, total=len(seq.times), desc="CD_d/EMD_d", disable=not progress, leave=False))
     cds = [cd for cd, _, _ in out]
     emd_frames = [i for i, (_, emd, _) in enumerate(out) if emd is not None]
     emds = [out[i][1] for i in emd_frames]

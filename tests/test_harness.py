@@ -274,8 +274,11 @@ def test_threads_follow_omp_num_threads_and_are_recorded(monkeypatch):
     try:
         info = threads.configure_threads()
         assert info["threads"] == 1 and info["source"] == "OMP_NUM_THREADS" and torch.get_num_threads() == 1
+        from dynprim_bench.harness import MeshConfig, mesh_processes
+        assert mesh_processes(MeshConfig()) == 1 and mesh_processes(MeshConfig(n_jobs=3)) == 3  # EMD frames follow threads
         info = threads.configure_threads(2)
         assert info["threads"] == 2 and info["source"] == "threads=" and torch.get_num_threads() == 2
+        assert mesh_processes(MeshConfig()) == 2
         info = threads.configure_threads()  # a multirun's next job: the "2" written above is not the user's
         assert info["source"] == "available cores" and info["threads"] == threads.available_cores()
         monkeypatch.delenv("OMP_NUM_THREADS")
