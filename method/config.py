@@ -52,12 +52,6 @@ class LossConfig:
     vol_until: float = 1.0  # L_vol is applied during warm-up and this fraction of the main stage
     over_points: int = 64  # points sampled inside each primitive for L_over
     silhouette_sigma: float = 1.0  # soft-silhouette edge width, pixels at the training resolution
-    # L_mask's target widened to max(mask, exp(-d / w)) (d: pixels to the GT mask), w falling
-    # linearly from mask_widen px to 0 over the first mask_widen_until of the main stage: a thin
-    # part (a temple, a chair leg) that has moved out of its canonical place still overlaps the
-    # target's tail, so the mask pulls it along instead of fading it. 0: off.
-    mask_widen: float = 0.0
-    mask_widen_until: float = 0.5
 
 
 @dataclass

@@ -12,7 +12,6 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 from PIL import Image
-from scipy.ndimage import distance_transform_edt
 
 from .render import Camera
 
@@ -25,14 +24,6 @@ class TrainingData:
     times: np.ndarray  # [N]
     motion_range: np.ndarray  # [2, 3]
     pixel_scale: float = 1.0  # training pixels per source pixel (renders of other views use it too)
-    _mask_distance: torch.Tensor | None = None
-
-    def mask_distance(self) -> torch.Tensor:
-        """[N, H, W] distance in pixels from each pixel to its view's mask (mask > 0.5; 0 inside)."""
-        if self._mask_distance is None:
-            outside = (self.masks < 0.5).numpy()
-            self._mask_distance = torch.tensor(np.stack([distance_transform_edt(o) for o in outside]), dtype=self.masks.dtype)
-        return self._mask_distance
 
     @classmethod
     def from_sequence(cls, seq, resolution: int, split: str = "train", crop: float = 0.0) -> "TrainingData":

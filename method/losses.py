@@ -31,14 +31,6 @@ def loss_gs(rgb: torch.Tensor, gt: torch.Tensor, ssim_weight: float = 0.2) -> to
     return (1 - ssim_weight) * (rgb - gt).abs().mean() + ssim_weight * (1 - ssim_torch(rgb, gt))
 
 
-def widened_mask(gt_mask: torch.Tensor, distance: torch.Tensor, width: float) -> torch.Tensor:
-    """max(gt_mask, exp(-distance / width)): the GT mask [H, W] with a tail of `width` pixels
-    outside it; distance [H, W] is each pixel's distance to the mask in pixels (0 inside)."""
-    if width <= 0:
-        return gt_mask
-    return torch.maximum(gt_mask, torch.exp(-distance / width))
-
-
 def loss_mask(mask: torch.Tensor, gt_mask: torch.Tensor) -> torch.Tensor:
     """Mean squared error between the rasterised primitive mask and the GT mask, both [H, W]."""
     return (mask - gt_mask).pow(2).mean()

@@ -99,7 +99,7 @@ class Trainer:
             self._last_centres = out["centres"]
         main_progress = (self.iteration - cfg.train.warmup_iters) / max(cfg.train.main_iters, 1)
         L = {"gs": losses.loss_gs(out["rgb"], d.images[i], cfg.loss.ssim),
-             "mask": cfg.loss.mask * losses.loss_mask(out["mask"], self.mask_target(i, stage)),
+             "mask": cfg.loss.mask * losses.loss_mask(out["mask"], d.masks[i]),
              "parsi": cfg.loss.parsi * losses.loss_parsi(m.prims.opacity)}
         if cfg.loss.range > 0:
             L["range"] = cfg.loss.range * losses.loss_range(posed.T, self._box, cfg.loss.range_pad)
@@ -121,15 +121,6 @@ class Trainer:
                 back = m.inverse_offset((m.prims.T + posed.dT).detach(), t)
                 L["back"] = cfg.loss.back * losses.loss_back(posed.dT.detach(), back)
         return L
-
-    def mask_target(self, i: int, stage: str) -> torch.Tensor:
-        """L_mask's target for view i: the GT mask, widened early in the main stage (loss.mask_widen)."""
-        cfg, d = self.cfg.loss, self.data
-        if cfg.mask_widen <= 0 or stage != "main":
-            return d.masks[i]
-        progress = (self.iteration - self.cfg.train.warmup_iters) / max(self.cfg.train.main_iters * cfg.mask_widen_until, 1)
-        width = cfg.mask_widen * (1.0 - progress)
-        return losses.widened_mask(d.masks[i], d.mask_distance()[i], width) if width > 0 else d.masks[i]
 
     def sample_frame(self) -> int:
         return int(self.rng.integers(len(self.data.times)))

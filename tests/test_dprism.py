@@ -415,26 +415,3 @@ def test_the_network_sees_the_canonical_centres_without_gradient(tiny_door):
     model.prims.T.grad = None
     T.sum().backward()
     torch.testing.assert_close(model.prims.T.grad, torch.ones_like(model.prims.T))  # T + dT: only directly
-
-
-def test_widened_mask_target_has_an_exponential_tail_that_shrinks_to_the_mask(tiny_door):
-    mask = torch.tensor([[0.0, 1.0, 0.0, 0.0, 0.0]])
-    data = TrainingData(torch.ones(1, 1, 5, 3), mask[None], [], np.zeros(1), np.zeros((2, 3)))
-    dist = data.mask_distance()[0]
-    assert torch.equal(dist, torch.tensor([[1.0, 0.0, 1.0, 2.0, 3.0]]))
-    wide = losses.widened_mask(mask, dist, 2.0)
-    assert torch.allclose(wide, torch.tensor([[math.exp(-0.5), 1.0, math.exp(-0.5), math.exp(-1.0), math.exp(-1.5)]]))
-    assert torch.equal(losses.widened_mask(mask, dist, 0.0), mask)
-    # in training: full width at the start of the main stage, half at half of mask_widen_until, then the mask
-    tr = _tiny_trainer(tiny_door, tiny_door.parent / "widen_run", iters=(5, 20, 0))
-    tr.cfg = apply_overrides(tr.cfg, {"loss": {"mask_widen": 4.0, "mask_widen_until": 0.5}})
-    d = tr.data
-    i = int(torch.argmax(d.masks.sum(dim=(1, 2))))
-    expect = lambda w: losses.widened_mask(d.masks[i], d.mask_distance()[i], w)  # noqa: E731
-    tr.iteration = 5
-    assert torch.equal(tr.mask_target(i, "main"), expect(4.0)) and not torch.equal(expect(4.0), d.masks[i])
-    tr.iteration = 5 + 5
-    assert torch.equal(tr.mask_target(i, "main"), expect(2.0))
-    tr.iteration = 5 + 10
-    assert torch.equal(tr.mask_target(i, "main"), d.masks[i])
-    assert torch.equal(tr.mask_target(i, "warmup"), d.masks[i])
