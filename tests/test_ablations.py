@@ -19,3 +19,4 @@ def test_ablation_table_puts_our_runs_beside_the_paper(tmp_path):
     assert "| 0.05 |" in deform_on and "| 30 |" in deform_on and "10 -> 7" in deform_on and "EPE 0.063" in deform_on
     assert "| 0.2 |" in deform_off and "| n/a |" in deform_off and "EPE 0.177" in deform_off
     assert "| w/o clone (`method.control.clone=false`) | not run" in text
+    assert "| 12 | ? |" in deform_on  # fit seconds, then the thread count (unknown in this record)
