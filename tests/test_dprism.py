@@ -415,3 +415,17 @@ def test_the_network_sees_the_canonical_centres_without_gradient(tiny_door):
     model.prims.T.grad = None
     T.sum().backward()
     torch.testing.assert_close(model.prims.T.grad, torch.ones_like(model.prims.T))  # T + dT: only directly
+
+
+def test_dead_units_diagnostic_counts_a_dead_last_layer():
+    import importlib.util
+    from pathlib import Path
+    spec = importlib.util.spec_from_file_location("dead_units", Path(__file__).parents[1] / "benchmarks" / "dprism_dead_units.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    torch.manual_seed(0)
+    net = DeformNetwork(depth=4, width=8)
+    with torch.no_grad():
+        net.layers[-1].bias.fill_(-1e3)  # no unit of the last hidden layer is positive for any input
+    live = mod.live_units(net, torch.rand(5, 3), torch.linspace(0, 1, 4))
+    assert len(live) == 4 and live[-1] == 0 and all(0 < n <= 8 for n in live[:-1])

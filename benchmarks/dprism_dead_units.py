@@ -1,0 +1,57 @@
+"""Live units per hidden layer of a trained D-Prism deformation network, and how far its primitives move.
+
+    python benchmarks/dprism_dead_units.py runs/dprism/sunglasses [runs/dprism/door ...]
+
+A unit is live when it is positive for at least one (primitive, time) input over 50 times in [0, 1].
+A layer with no live unit makes the offsets one constant (bias only) and stops every gradient to
+the layers before it: the primitives then never move ("max T displacement" 0).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+
+from method.config import DPrismConfig, ModelConfig
+from method.deformation import DeformNetwork
+
+
+def live_units(net: DeformNetwork, T: torch.Tensor, times: torch.Tensor) -> list[int]:
+    live = [torch.zeros(layer.out_features, dtype=torch.bool) for layer in net.layers]
+
+    def hook(i):
+        def record(_module, _inputs, out):
+            live[i] |= (out > 0).any(0)
+        return record
+
+    handles = [layer.register_forward_hook(hook(i)) for i, layer in enumerate(net.layers)]
+    with torch.no_grad():
+        for t in times:
+            net(T, t)
+    for h in handles:
+        h.remove()
+    return [int(m.sum()) for m in live]
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("runs", nargs="+", type=Path, help="D-Prism run folders (checkpoint.pt)")
+    for run in p.parse_args().runs:
+        ckpt = torch.load(run / "checkpoint.pt", weights_only=False, map_location="cpu")
+        model_cfg = DPrismConfig(**{"model": ModelConfig(**ckpt["config"]["model"])}).model
+        net = DeformNetwork(model_cfg.net_depth, model_cfg.net_width, model_cfg.k_pos, model_cfg.k_time)
+        net.load_state_dict({k[len("deform."):]: v for k, v in ckpt["model"].items() if k.startswith("deform.")})
+        T = ckpt["model"]["prims.T"]
+        live = live_units(net, T, torch.linspace(0, 1, 50))
+        moved = "n/a"
+        if (run / "primitives.json").is_file():
+            frames = json.loads((run / "primitives.json").read_text())["frames"]
+            Ts = torch.tensor([f["T"] for f in frames])
+            moved = f"{float((Ts - Ts[0]).norm(dim=-1).max()):.3f}"
+        print(f"{run}: live units per layer {live} of {model_cfg.net_width}; max T displacement {moved}")
+
+
+if __name__ == "__main__":
+    main()
