@@ -14,7 +14,7 @@ from pathlib import Path
 
 import torch
 
-from method.config import DPrismConfig, ModelConfig
+from method.config import ModelConfig
 from method.deformation import DeformNetwork
 
 
@@ -40,7 +40,7 @@ def main() -> None:
     p.add_argument("runs", nargs="+", type=Path, help="D-Prism run folders (checkpoint.pt)")
     for run in p.parse_args().runs:
         ckpt = torch.load(run / "checkpoint.pt", weights_only=False, map_location="cpu")
-        model_cfg = DPrismConfig(**{"model": ModelConfig(**ckpt["config"]["model"])}).model
+        model_cfg = ModelConfig(**ckpt["config"]["model"])
         net = DeformNetwork(model_cfg.net_depth, model_cfg.net_width, model_cfg.k_pos, model_cfg.k_time)
         net.load_state_dict({k[len("deform."):]: v for k, v in ckpt["model"].items() if k.startswith("deform.")})
         T = ckpt["model"]["prims.T"]

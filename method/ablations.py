@@ -36,6 +36,7 @@ PAPER_DEFORM = {
 # Paper, Tab. "... Clone Operation" (D-NeRF jumpingjacks / mutant, PSNR).
 PAPER_CLONE = {"w/o clone": {"jumpingjacks": 25.87, "mutant": 24.67}, "w/ clone": {"jumpingjacks": 29.07, "mutant": 26.52}}
 COLUMNS = ["EPE", "delta_0.05", "delta_0.10", "CD_d_1e-3", "EMD_d", "PSNR", "SSIM"]
+TRAILING = ["primitives (K init -> alive)", "fit s", "threads", "paper"]  # columns after the metrics
 
 
 def run_variant(name: str, data_dir: str, results: Path, work: Path) -> None:
@@ -55,7 +56,7 @@ def _load(path: Path) -> dict | None:
 
 def _row(label: str, rec: dict | None, paper: dict | None = None) -> str:
     if rec is None:
-        return f"| {label} | " + " | ".join(["not run"] * (len(COLUMNS) + 4)) + " |"
+        return f"| {label} | " + " | ".join(["not run"] * (len(COLUMNS) + len(TRAILING))) + " |"
     m, info = rec["metrics"], rec.get("method_info", {})
     cells = [f"{m[c]:.4g}" if m.get(c) is not None else "n/a" for c in COLUMNS]
     counts = f"{info.get('config', {}).get('model', {}).get('n_primitives', '?')} -> {info.get('n_primitives', '?')}"
@@ -65,8 +66,8 @@ def _row(label: str, rec: dict | None, paper: dict | None = None) -> str:
 
 
 def table(results_root: Path, results: Path) -> str:
-    head = ("| variant | " + " | ".join(COLUMNS) + " | primitives (K init -> alive) | fit s | threads | paper |\n"
-            "|---|" + "---|" * (len(COLUMNS) + 4))
+    head = ("| variant | " + " | ".join(COLUMNS + TRAILING) + " |\n"
+            "|---|" + "---|" * (len(COLUMNS) + len(TRAILING)))
     main = lambda obj: _load(results_root / "dprism" / obj / "metrics.json")  # noqa: E731
     abl = lambda name: _load(results / name / "dprism" / VARIANTS[name][0] / "metrics.json")  # noqa: E731
     ref = main(DEFORM_OBJECT) or {}
