@@ -12,7 +12,7 @@ from .config import ModelConfig
 from .deformation import DeformNetwork
 from .gaussians import BoundGaussians
 from .primitives import Primitives
-from .render import Camera, render_gaussians, render_silhouette
+from .render import Camera, front_facing, render_gaussians, render_silhouette
 from .rotation import rotation_6d_to_matrix
 
 
@@ -94,7 +94,8 @@ class DPrism(nn.Module):
         if with_mask:
             K, V = posed.vertices.shape[:2]
             ks = torch.arange(K, device=faces.device)
-            all_faces = (faces[None] + ks[:, None, None] * V).reshape(-1, 3)
-            group = ks.repeat_interleave(faces.shape[0])
+            front = front_facing(posed.vertices.detach(), faces, cam.centre.to(faces.device)).reshape(-1)
+            all_faces = (faces[None] + ks[:, None, None] * V).reshape(-1, 3)[front]
+            group = ks.repeat_interleave(faces.shape[0])[front]
             out["mask"] = render_silhouette(posed.vertices.reshape(-1, 3), all_faces, group, self.prims.opacity, cam, sigma, backend)
         return out
