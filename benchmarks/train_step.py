@@ -2,6 +2,7 @@
 
     python benchmarks/train_step.py [--data data/door]      # builds a 200-frame door at 200 px if absent
     python benchmarks/train_step.py --data data/door --preset paper --backends cpp   # the paper's schedule
+    python benchmarks/train_step.py --data data/pliers --object pliers --backends cpp   # 50 primitives
 """
 from __future__ import annotations
 
@@ -21,15 +22,16 @@ def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--data", type=Path)
     p.add_argument("--preset", default="cpu", choices=["cpu", "paper"])
+    p.add_argument("--object", default="door", help="whose per-object settings (K, N_gs, s_scene) the preset takes")
     p.add_argument("--backends", nargs="+", default=["cpp", "torch"])
     p.add_argument("--steps", type=int, default=0, help="timed steps per stage (default: 10 compiled, 4 PyTorch)")
     args = p.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         root = args.data if args.data and args.data.is_dir() else build_sequence(
-            Path(tmp) / "door", BuildConfig(frames=200, resolution=200, test_views=2), object_name="door", progress=False)
+            Path(tmp) / args.object, BuildConfig(frames=200, resolution=200, test_views=2), object_name=args.object, progress=False)
         seq = load_sequence(root)
         for backend in args.backends:
-            cfg = apply_overrides(preset(args.preset, "door"), {"train": {"backend": backend}})
+            cfg = apply_overrides(preset(args.preset, args.object), {"train": {"backend": backend}})
             tr = Trainer(cfg, TrainingData.from_sequence(seq, cfg.train.resolution, crop=cfg.train.crop), Path(tmp) / backend, progress=False)
             if tr.backend != backend:
                 print(f"{backend}: unavailable")
