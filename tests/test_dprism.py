@@ -11,8 +11,8 @@ from method.config import apply_overrides, preset
 from method.data import TrainingData, crop_boxes
 from method.deformation import DeformNetwork
 from method.gaussians import BoundGaussians, gaussian_frames
-from method.primitives import icosphere, inside_outside, sphere_angles, superquadric_points, superquadric_volume
-from method.render import cpu_ext
+from method.primitives import Primitives, icosphere, inside_outside, sphere_angles, superquadric_points, superquadric_volume
+from method.render import cpu_ext, front_facing
 from method.render.camera import Camera
 from method.render.silhouette_torch import soft_silhouette, soft_silhouette_brute_force
 from method.render.splat_torch import project_gaussians, rasterize_brute_force, rasterize_tiles
@@ -166,7 +166,6 @@ def test_losses_on_hand_made_cases():
     assert float(losses.loss_range(torch.tensor([inside, out_x, out_xy]), box, 0.1)) == pytest.approx(0.8 / 3)
 
 
-
 def _scene(n, seed, opaque=False, corner=False, behind=False):
     g = torch.Generator().manual_seed(seed)
     means = (torch.rand(n, 3, generator=g) - 0.5)
@@ -266,10 +265,7 @@ def test_tile_silhouette_matches_brute_force_and_compiled(seed):
             torch.testing.assert_close(a, b, atol=1e-3, rtol=1e-3)
 
 
-
 def test_one_facing_half_of_the_faces_gives_the_same_silhouette_for_either_winding():
-    from method.primitives import Primitives
-    from method.render import front_facing
     prims = Primitives.random_init(3, np.array([[-0.3] * 3, [0.3] * 3]), 0.3, np.random.default_rng(4), 1)
     with torch.no_grad():
         verts = prims.world_vertices(prims.T, prims.rot6d).float()  # [3, V, 3]
@@ -278,14 +274,14 @@ def test_one_facing_half_of_the_faces_gives_the_same_silhouette_for_either_windi
     alpha = torch.tensor([0.9, 0.6, 0.8])
     K, V = verts.shape[:2]
     group = torch.arange(K).repeat_interleave(len(faces))
-    every = (faces[None] + torch.arange(K)[:, None, None] * V).reshape(-1, 3)
-    full = soft_silhouette_brute_force(verts.reshape(-1, 3), every, group, alpha, cam, 1.0)
+    every_face = lambda f: (f[None] + torch.arange(K)[:, None, None] * V).reshape(-1, 3)  # noqa: E731
+    full = soft_silhouette_brute_force(verts.reshape(-1, 3), every_face(faces), group, alpha, cam, 1.0)
     for f in (faces, faces[:, [0, 2, 1]]):  # front or back half: either covers the silhouette
         keep = front_facing(verts, f, cam.centre).reshape(-1)
         assert 0.3 < float(keep.float().mean()) < 0.7
-        every = (f[None] + torch.arange(K)[:, None, None] * V).reshape(-1, 3)
-        culled = soft_silhouette_brute_force(verts.reshape(-1, 3), every[keep], group[keep], alpha, cam, 1.0)
+        culled = soft_silhouette_brute_force(verts.reshape(-1, 3), every_face(f)[keep], group[keep], alpha, cam, 1.0)
         assert float(full.max()) > 0.5 and torch.allclose(culled, full, atol=1e-5)
+
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="gsplat backend needs CUDA")
 def test_gsplat_matches_torch():  # pragma: no cover - runs only where CUDA exists
