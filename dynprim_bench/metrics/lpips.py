@@ -87,10 +87,13 @@ class LPIPS(nn.Module):
     @torch.no_grad()
     def forward(self, img0: np.ndarray, img1: np.ndarray) -> float:
         """LPIPS between two RGB images [H, W, 3] in [0, 1] (lower is better; 0 when equal)."""
-        x0, x1 = (((torch.from_numpy(np.ascontiguousarray(i, np.float32)).permute(2, 0, 1)[None] * 2 - 1) - SHIFT) / SCALE
-                  for i in (img0, img1))
+        # Both images in one batch, channels-last: oneDNN's fastest CPU convolution layout (VGG at
+        # 800 px: 13.1 -> 9.5 s per pair on 2 cores, same value to float32 rounding).
+        x = torch.stack([torch.from_numpy(np.ascontiguousarray(i, np.float32)).permute(2, 0, 1) for i in (img0, img1)])
+        x = ((x * 2 - 1) - SHIFT) / SCALE
         total = 0.0
-        for f0, f1, w in zip(self.features(x0), self.features(x1), self.heads):
+        for f, w in zip(self.features(x.contiguous(memory_format=torch.channels_last)), self.heads):
+            f0, f1 = f[:1], f[1:]
             n0 = f0 / (f0.pow(2).sum(1, keepdim=True).sqrt() + 1e-10)
             n1 = f1 / (f1.pow(2).sum(1, keepdim=True).sqrt() + 1e-10)
             total += float(F.conv2d((n0 - n1) ** 2, w).mean())
