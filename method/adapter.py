@@ -6,7 +6,7 @@
 fit() trains (resuming from the work folder's checkpoint, or loading a finished run with the same
 configuration), then writes the run outputs. Tracking binds each canonical query point to a
 primitive (`method.binding=silhouette`, the default: the nearest among those whose motion keeps the
-point inside the training masks; `nearest`: the paper's nearest primitive) and moves it with that
+point inside (nearly) the most training masks; `nearest`: the paper's nearest primitive) and moves it with that
 primitive's rigid motion; meshes are the union of the primitive meshes; renders are the Gaussians.
 """
 from __future__ import annotations
@@ -41,7 +41,7 @@ def _section_defaults(cls) -> dict:
 
 class DPrismMethod(Method):
     name = "dprism"
-    default_options = {"preset": "auto", "progress": True, "binding": "silhouette",
+    default_options = {"preset": "auto", "progress": True, "binding": "silhouette", "binding_tolerance": 0.1,
                        "model": _section_defaults(ModelConfig), "loss": _section_defaults(LossConfig),
                        "train": _section_defaults(TrainConfig), "control": _section_defaults(ControlConfig)}
     SECTIONS = ("model", "loss", "train", "control")
@@ -134,27 +134,31 @@ class DPrismMethod(Method):
         """The primitive [N] that carries each point [N, 3] given at time t. `binding=nearest`: the
         paper's rule, the nearest alive primitive (signed surface distance: inside wins).
         `binding=silhouette` (default): the same among the primitives whose motion keeps the point
-        inside the most training masks (method/binding.py)."""
+        inside nearly the most training masks (within `binding_tolerance` of the best count,
+        method/binding.py)."""
         sdf = self.signed_distance(points, t)
         mode = self.options.get("binding") or "silhouette"
         if mode == "nearest":
             return sdf.argmin(0)
         if mode != "silhouette":
             raise BenchmarkError(f"method 'dprism': unknown binding {mode!r} (silhouette or nearest)")
+        tolerance = float(self.options.get("binding_tolerance", 0.1))
+        if not 0.0 <= tolerance < 1.0:
+            raise BenchmarkError(f"method 'dprism': binding_tolerance must be in [0, 1), got {tolerance}")
         sp = self.seq.splits["train"]
         views = np.arange(0, len(sp), max(1, len(sp) // BINDING_VIEWS))
         poses = self._poses(np.concatenate([[t], sp.times[views]]))
         rel = poses[1:] @ np.linalg.inv(poses[0])[None]  # [V, K, 4, 4] motion from t to each view's time
         masks = [sp.rgba(int(i))[..., 3] > 0.5 for i in views]
         counts = binding.silhouette_counts(points, rel, masks, np.linalg.inv(sp.c2w[views]), sp.intrinsics, self.alive)
-        return binding.bind_with_silhouettes(sdf, counts, self.alive)
+        return binding.bind_with_silhouettes(sdf, counts, self.alive, tolerance)
 
     def _owner(self, query: TrackQuery) -> np.ndarray:
         """bind() of the query's points, computed once per query (tracking and joints share it)."""
         import hashlib
 
         key = (hashlib.sha1(np.ascontiguousarray(query.points).tobytes()).hexdigest(), float(query.canonical_time),
-               self.options.get("binding"))
+               self.options.get("binding"), self.options.get("binding_tolerance"))
         if getattr(self, "_owner_key", None) != key:
             self._owner_key, self._owner_value = key, self.bind(query.points, query.canonical_time)
         return self._owner_value

@@ -44,9 +44,13 @@ def silhouette_counts(points: np.ndarray, rel_poses: np.ndarray, masks: list[np.
     return counts
 
 
-def bind_with_silhouettes(sdf: np.ndarray, counts: np.ndarray, candidates: np.ndarray) -> np.ndarray:
-    """owner[n] = argmin_k sdf[k, n] over the candidate primitives k with the highest count for
-    point n (sdf [K, N]: signed distance at the canonical time, negative inside)."""
+def bind_with_silhouettes(sdf: np.ndarray, counts: np.ndarray, candidates: np.ndarray,
+                          tolerance: float = 0.1) -> np.ndarray:
+    """owner[n] = argmin_k sdf[k, n] over the candidate primitives k whose count for point n is at
+    least (1 - tolerance) x the highest (sdf [K, N]: signed distance at the canonical time, negative
+    inside). A learned motion is not exact: the right primitive's can take a point out of a few
+    masks (thin parts, edges), so a strict maximum (tolerance 0) hands the point to a wrong
+    primitive that happens to stay inside one view more (docs/2026-12-16c-binding-tolerance.md)."""
     counts = np.where(candidates[:, None], counts, -1)
     best = counts.max(0, keepdims=True)
-    return np.where(counts >= best, sdf, np.inf).argmin(0)
+    return np.where(counts >= (1.0 - tolerance) * best, sdf, np.inf).argmin(0)

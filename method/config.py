@@ -14,6 +14,9 @@ PAPER_OBJECTS = {
 }
 
 
+CPU_MAX_START = 25  # the cpu preset's cap on the paper's K
+
+
 @dataclass
 class ModelConfig:
     n_primitives: int = 20  # initial primitive count (the paper's K)
@@ -116,7 +119,9 @@ def preset(name: str, object_name: str | None = None) -> DPrismConfig:
         return DPrismConfig("paper", ModelConfig(n_primitives=K, n_gs=n_gs, s_scene=s_scene, gs_neighbours="shape"), LossConfig(),
                             TrainConfig(), ControlConfig())
     if name == "cpu":
-        model = ModelConfig(n_primitives=K, n_gs=120, s_scene=s_scene, ico_level=1, sh_degree=1, net_width=128, gs_neighbours="shape")
+        # At most CPU_MAX_START primitives to start: the pliers' and chair's 50 clone to ~42 and
+        # double the step time; 25 measured as good or better (docs/2026-12-16c-binding-tolerance.md).
+        model = ModelConfig(n_primitives=min(K, CPU_MAX_START), n_gs=120, s_scene=s_scene, ico_level=1, sh_degree=1, net_width=128, gs_neighbours="shape")
         # A short schedule needs faster rates; opacities move 10x slower than shapes so that
         # primitives settle before the mask and parsimony losses fade them, and L_vol acts only
         # during the warm-up ("early in optimisation").

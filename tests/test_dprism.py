@@ -110,6 +110,11 @@ def test_gaussian_neighbours_found_again_on_a_box_like_primitive():
     assert torch.equal(g.neighbours, before)
 
 
+def test_cpu_preset_caps_the_starting_primitives_the_paper_preset_keeps_them():
+    assert [preset("cpu", o).model.n_primitives for o in ("pliers", "folding_chair", "sunglasses", "door", "rubiks_cube")] == [25, 25, 25, 20, 10]
+    assert preset("paper", "pliers").model.n_primitives == 50
+
+
 def test_zero_dT_head_leaves_primitives_in_place(tiny_door):
     from dynprim_bench.sequence import load_sequence
     from method.model import DPrism
@@ -397,6 +402,10 @@ def test_silhouette_binding_vetoes_the_nearest_primitive_when_its_motion_leaves_
     tied = np.array([[2, 0], [2, 0]])
     assert binding.bind_with_silhouettes(sdf, tied, np.array([True, True])).tolist() == [1, 0]  # tie: nearest
     assert binding.bind_with_silhouettes(sdf, counts, np.array([False, True])).tolist() == [1, 1]  # dead ones never
+    near_best = np.array([[20, 0], [19, 0]])  # the nearer primitive leaves one mask of 20
+    assert binding.bind_with_silhouettes(sdf, near_best, np.array([True, True]), tolerance=0.0).tolist() == [0, 0]
+    assert binding.bind_with_silhouettes(sdf, near_best, np.array([True, True]), tolerance=0.1).tolist() == [1, 0]
+    assert binding.bind_with_silhouettes(sdf, np.array([[20, 0], [17, 0]]), np.array([True, True]), tolerance=0.1).tolist() == [0, 0]
 
 
 def test_signed_surface_distance_to_a_spherical_primitive(tiny_door):
