@@ -186,8 +186,12 @@ class DPrismMethod(Method):
         owner = self._owner(query)
         poses = self._poses(times)
         canon = self._poses([query.canonical_time])[0]
-        rel = poses[:, owner] @ np.linalg.inv(canon[owner])[None]  # [T, N, 4, 4]
-        return np.einsum("tnij,nj->tni", rel[..., :3, :3], query.points) + rel[..., :3, 3]
+        out = np.empty((len(poses),) + query.points.shape)
+        for k in np.unique(owner):  # per primitive, not a [T, N, 4, 4] stack (1.3 GB at 50k points)
+            rel = poses[:, k] @ np.linalg.inv(canon[k])  # [T, 4, 4] its motion from the canonical time
+            idx = np.nonzero(owner == k)[0]
+            out[:, idx] = np.einsum("tij,nj->tni", rel[:, :3, :3], query.points[idx]) + rel[:, None, :3, 3]
+        return out
 
     def meshes(self, times):
         return export.mesh_sequence(self.model, times, self.alive)
