@@ -6,7 +6,8 @@ the moving part's edges, and the nearest primitive is the wrong one. What the me
 its training silhouettes: a point moved with the right primitive's motion projects inside the
 training mask of every view at that view's time, a point moved with the wrong one leaves it when
 the parts separate. `bind_with_silhouettes` keeps, for each point, the primitives whose motion
-keeps it inside the most training masks, and among those takes the nearest (the paper's rule).
+keeps it inside (within a tolerance) the most training masks, and among those takes the nearest
+(the paper's rule).
 """
 from __future__ import annotations
 

@@ -120,7 +120,8 @@ def preset(name: str, object_name: str | None = None) -> DPrismConfig:
                             TrainConfig(), ControlConfig())
     if name == "cpu":
         # At most CPU_MAX_START primitives to start: the pliers' and chair's 50 clone to ~42 and
-        # double the step time; 25 measured as good or better (docs/2026-12-16c-binding-tolerance.md).
+        # double the step time; from 25 the chair scored better, the pliers about the same
+        # (delta_0.10 0.994 vs 0.997; docs/2026-12-16c-binding-tolerance.md).
         model = ModelConfig(n_primitives=min(K, CPU_MAX_START), n_gs=120, s_scene=s_scene, ico_level=1, sh_degree=1, net_width=128, gs_neighbours="shape")
         # A short schedule needs faster rates; opacities move 10x slower than shapes so that
         # primitives settle before the mask and parsimony losses fade them, and L_vol acts only

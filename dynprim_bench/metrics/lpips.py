@@ -87,8 +87,8 @@ class LPIPS(nn.Module):
     @torch.no_grad()
     def forward(self, img0: np.ndarray, img1: np.ndarray) -> float:
         """LPIPS between two RGB images [H, W, 3] in [0, 1] (lower is better; 0 when equal)."""
-        # Both images in one batch, channels-last: oneDNN's fastest CPU convolution layout (VGG at
-        # 800 px: 13.1 -> 9.5 s per pair on 2 cores, same value to float32 rounding).
+        # Both images in one batch, channels-last: oneDNN's fastest CPU convolution layout (VGG on two
+        # 800 px test views: 11.3 -> 9.4 s on 2 cores; values agree to 1e-8).
         x = torch.stack([torch.from_numpy(np.ascontiguousarray(i, np.float32)).permute(2, 0, 1) for i in (img0, img1)])
         x = ((x * 2 - 1) - SHIFT) / SCALE
         total = 0.0
