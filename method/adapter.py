@@ -41,7 +41,7 @@ def _section_defaults(cls) -> dict:
 
 class DPrismMethod(Method):
     name = "dprism"
-    default_options = {"preset": "auto", "progress": True, "binding": "silhouette", "binding_tolerance": 0.1,
+    default_options = {"preset": "auto", "progress": True, "binding": "silhouette", "binding_tolerance": binding.DEFAULT_TOLERANCE,
                        "model": _section_defaults(ModelConfig), "loss": _section_defaults(LossConfig),
                        "train": _section_defaults(TrainConfig), "control": _section_defaults(ControlConfig)}
     SECTIONS = ("model", "loss", "train", "control")
@@ -136,15 +136,15 @@ class DPrismMethod(Method):
         `binding=silhouette` (default): the same among the primitives whose motion keeps the point
         inside nearly the most training masks (within `binding_tolerance` of the best count,
         method/binding.py)."""
-        sdf = self.signed_distance(points, t)
         mode = self.options.get("binding") or "silhouette"
-        if mode == "nearest":
-            return sdf.argmin(0)
-        if mode != "silhouette":
+        if mode not in ("silhouette", "nearest"):
             raise BenchmarkError(f"method 'dprism': unknown binding {mode!r} (silhouette or nearest)")
-        tolerance = float(self.options.get("binding_tolerance", 0.1))
+        tolerance = float(self.options.get("binding_tolerance", binding.DEFAULT_TOLERANCE))
         if not 0.0 <= tolerance < 1.0:
             raise BenchmarkError(f"method 'dprism': binding_tolerance must be in [0, 1), got {tolerance}")
+        sdf = self.signed_distance(points, t)
+        if mode == "nearest":
+            return sdf.argmin(0)
         sp = self.seq.splits["train"]
         views = np.arange(0, len(sp), max(1, len(sp) // BINDING_VIEWS))
         poses = self._poses(np.concatenate([[t], sp.times[views]]))

@@ -45,8 +45,11 @@ def silhouette_counts(points: np.ndarray, rel_poses: np.ndarray, masks: list[np.
     return counts
 
 
+DEFAULT_TOLERANCE = 0.1  # share of the best mask count a candidate may fall short by
+
+
 def bind_with_silhouettes(sdf: np.ndarray, counts: np.ndarray, candidates: np.ndarray,
-                          tolerance: float = 0.1) -> np.ndarray:
+                          tolerance: float = DEFAULT_TOLERANCE) -> np.ndarray:
     """owner[n] = argmin_k sdf[k, n] over the candidate primitives k whose count for point n is at
     least (1 - tolerance) x the highest (sdf [K, N]: signed distance at the canonical time, negative
     inside). A learned motion is not exact: the right primitive's can take a point out of a few

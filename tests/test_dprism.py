@@ -5,6 +5,7 @@ import pytest
 import torch
 import trimesh
 
+from dynprim_bench.adapters import TrackQuery
 from generators.camera_path import intrinsics, look_at
 from method import losses
 from method.config import apply_overrides, preset
@@ -426,6 +427,25 @@ def test_signed_surface_distance_to_a_spherical_primitive(tiny_door):
     d = method.signed_distance(np.array([[0.0, 0.0, 0.5], [0.1, 0.0, 0.0], [0.0, 0.3, 0.0]]), 0.0)
     np.testing.assert_allclose(d[0], [0.3, -0.1, 0.1], atol=0.01)  # an icosphere of radius 0.2, inside negative
     assert np.isinf(d[1]).all()  # a primitive that does not answer
+
+
+def test_track_moves_each_point_with_its_own_primitive_from_the_canonical_time():
+    from method.adapter import DPrismMethod
+    turn = np.eye(4)
+    turn[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]  # 90 degrees about z
+    slide = np.eye(4)
+    slide[0, 3] = 1.0
+    start = np.eye(4)
+    start[2, 3] = 0.5  # primitive 1 sits at z = 0.5 at the canonical time 0
+    poses = {0.0: np.stack([np.eye(4), start]), 1.0: np.stack([slide, turn @ start])}  # [K=2, 4, 4] per time
+    method = DPrismMethod()
+    method._poses = lambda times: np.stack([poses[float(t)] for t in times])
+    points = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.5], [0.0, 2.0, 0.0]])
+    method._owner = lambda query: np.array([1, 0, 1])
+    query = TrackQuery(points, 0.0, np.zeros(3, int), np.zeros((3, 3)), 0)
+    out = method.track(query, np.array([0.0, 1.0]))
+    np.testing.assert_allclose(out[0], points)  # the canonical time leaves every point in place
+    np.testing.assert_allclose(out[1], [[0.0, 1.0, 0.0], [2.0, 0.0, 0.5], [-2.0, 0.0, 0.0]], atol=1e-12)
 
 
 def test_the_network_sees_the_canonical_centres_without_gradient(tiny_door):
