@@ -15,14 +15,15 @@ import numpy as np
 
 
 def project(points: np.ndarray, w2c_gl: np.ndarray, intrinsics: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Pixel coordinates (u, v) [N] and depth [N] of points [N, 3] under w2c_gl [4, 4] (an OpenGL
-    world-to-camera transform, possibly composed with a motion; the camera looks along -z, image v
-    grows downwards)."""
-    c = points @ w2c_gl[:3, :3].T + w2c_gl[:3, 3]
-    depth = -c[:, 2]
+    """Pixel coordinates (u, v) and depth, each [N] or [N, k], of points [N, 3] under w2c_gl [4, 4]
+    or [k, 4, 4] (OpenGL world-to-camera transforms, possibly composed with motions; the camera
+    looks along -z, image v grows downwards). k transforms are one matrix product."""
+    rows = np.asarray(w2c_gl)[..., :3, :].reshape(-1, 4)  # [3k, 4]
+    c = (points @ rows[:, :3].T + rows[:, 3]).reshape(len(points), *np.shape(w2c_gl)[:-2], 3)
+    depth = -c[..., 2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        u = intrinsics[0, 0] * c[:, 0] / depth + intrinsics[0, 2]
-        v = -intrinsics[1, 1] * c[:, 1] / depth + intrinsics[1, 2]
+        u = intrinsics[0, 0] * c[..., 0] / depth + intrinsics[0, 2]
+        v = -intrinsics[1, 1] * c[..., 1] / depth + intrinsics[1, 2]
     return u, v, depth
 
 
@@ -34,14 +35,14 @@ def silhouette_counts(points: np.ndarray, rel_poses: np.ndarray, masks: list[np.
     [V, 4, 4] OpenGL; candidates [K] bool (others get 0). A point outside the image or behind the
     camera counts as outside."""
     counts = np.zeros((rel_poses.shape[1], len(points)), dtype=np.int32)
+    ks = np.nonzero(candidates)[0]
     for v, mask in enumerate(masks):
         h, w = mask.shape
-        for k in np.nonzero(candidates)[0]:
-            u, y, depth = project(points, w2c[v] @ rel_poses[v, k], intrinsics)
-            ok = (depth > 0) & (u >= 0) & (u < w) & (y >= 0) & (y < h)
-            ui = np.clip(np.nan_to_num(u), 0, w - 1).astype(np.int64)
-            vi = np.clip(np.nan_to_num(y), 0, h - 1).astype(np.int64)
-            counts[k] += ok & mask[vi, ui]
+        u, y, depth = project(points, w2c[v] @ rel_poses[v, ks], intrinsics)  # [N, k]: every candidate at once
+        ok = (depth > 0) & (u >= 0) & (u < w) & (y >= 0) & (y < h)  # False for NaN too
+        with np.errstate(invalid="ignore"):  # NaN / inf casts land only where ok is False
+            pixel = np.where(ok, y.astype(np.int64) * w + u.astype(np.int64), 0)
+        counts[ks] += (ok & mask.ravel()[pixel]).T
     return counts
 
 

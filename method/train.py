@@ -37,6 +37,21 @@ def load_resizable(module: torch.nn.Module, state: dict) -> None:
     module.load_state_dict(state)
 
 
+def with_new_defaults(config: dict) -> dict:
+    """A checkpoint's config with the options added since it was written set to their dataclass
+    defaults, which are what the code did before each option existed (so an older run of the same
+    configuration still resumes and reloads)."""
+    from dataclasses import fields
+
+    from .config import ControlConfig, LossConfig, ModelConfig, TrainConfig
+
+    out = dict(config)
+    for section, cls in (("model", ModelConfig), ("loss", LossConfig), ("train", TrainConfig), ("control", ControlConfig)):
+        if isinstance(out.get(section), dict):
+            out[section] = {**{f.name: f.default for f in fields(cls)}, **out[section]}
+    return out
+
+
 class Trainer:
     def __init__(self, cfg: DPrismConfig, data: TrainingData, run_dir: Path, controller=None, progress: bool = True):
         self.cfg, self.data, self.run_dir = cfg, data, Path(run_dir)
@@ -174,7 +189,7 @@ class Trainer:
         if ckpt.get("version", 1) != CHECKPOINT_VERSION:
             raise ValueError(f"{path}: checkpoint version {ckpt.get('version', 1)} (an older D-Prism); this code reads "
                              f"{CHECKPOINT_VERSION}: delete it or use another work_dir")
-        if ckpt["config"] != self.cfg.to_dict():
+        if with_new_defaults(ckpt["config"]) != self.cfg.to_dict():
             raise ValueError(f"{path}: was written with another configuration; delete it or use another work_dir")
         load_resizable(self.model, ckpt["model"])
         self.iteration, self.history, self.seconds = ckpt["iteration"], ckpt["history"], ckpt["seconds"]

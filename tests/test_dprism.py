@@ -351,6 +351,14 @@ def test_a_checkpoint_of_another_version_or_configuration_is_refused_by_name(tin
     other = apply_overrides(cfg, {"train": {"main_iters": 2}})
     with pytest.raises(ValueError, match="written with another configuration"):
         Trainer(other, data, tmp_path, progress=False).try_resume()
+    # written before an option existed: read as that option's default, the code's behaviour then
+    older = {**ckpt, "config": {**ckpt["config"], "train": {k: v for k, v in ckpt["config"]["train"].items() if k != "seed"}}}
+    torch.save(older, tmp_path / "checkpoint.pt")
+    assert Trainer(cfg, data, tmp_path, progress=False).try_resume()  # the preset's seed is the default, 0
+    older["config"]["train"].pop("ckpt_every")  # the cpu preset's 250 is not the default 1,000
+    torch.save(older, tmp_path / "checkpoint.pt")
+    with pytest.raises(ValueError, match="written with another configuration"):
+        Trainer(cfg, data, tmp_path, progress=False).try_resume()
     ckpt["version"] = CHECKPOINT_VERSION - 1
     torch.save(ckpt, tmp_path / "checkpoint.pt")
     with pytest.raises(ValueError, match=f"checkpoint version {CHECKPOINT_VERSION - 1}.*this code reads {CHECKPOINT_VERSION}"):

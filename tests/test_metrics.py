@@ -170,6 +170,22 @@ def test_lpips_identical_zero_and_grows_with_noise(backbone):
     assert 0 < model(img, small) < model(img, large)
 
 
+def test_lpips_vgg_on_the_differing_window_equals_the_full_image():
+    model, why = load_lpips("vgg")
+    if model is None:
+        pytest.skip(why)
+    assert model.vgg_receptive_field() == (196, 16)  # VGG16 to relu5_3
+    rng = np.random.default_rng(0)
+    for y, x in ((250, 230), (8, 470)):  # a patch in the middle (the window is 432 of 512 px), one at a corner
+        a = np.ones((512, 496, 3), np.float32)
+        b = a.copy()
+        b[y:y + 20, x:x + 18] = rng.random((20, 18, 3))
+        a[y + 4:y + 16, x:x + 10] = rng.random((12, 10, 3))
+        full = model(a, b, crop=False)
+        assert full > 1e-4
+        assert model(a, b) == pytest.approx(full, rel=1e-6)
+
+
 def test_a_compiled_part_that_does_not_build_is_named_and_left_to_the_fallback(tmp_path, monkeypatch, capsys):
     from dynprim_bench.compiled import build_extension
 

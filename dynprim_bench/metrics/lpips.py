@@ -84,19 +84,47 @@ class LPIPS(nn.Module):
                     out.append(x)
         return out
 
+    @staticmethod
+    def vgg_receptive_field() -> tuple[int, int]:
+        """(extent, stride) in input pixels of VGG16's relu5_3 unit (196, 16): a unit's value
+        depends only on the pixels in such a window."""
+        extent, jump = 1, 1
+        for k, stride in [(2, 2) if v == "M" else (3, 1) for v in VGG_CFG]:
+            extent, jump = extent + (k - 1) * jump, jump * stride
+        return extent, jump
+
     @torch.no_grad()
-    def forward(self, img0: np.ndarray, img1: np.ndarray) -> float:
-        """LPIPS between two RGB images [H, W, 3] in [0, 1] (lower is better; 0 when equal)."""
+    def forward(self, img0: np.ndarray, img1: np.ndarray, crop: bool = True) -> float:
+        """LPIPS between two RGB images [H, W, 3] in [0, 1] (lower is better; 0 when equal).
+
+        crop (VGG): only the part of the images within one receptive field of the pixels where
+        they differ goes through the network, on the stride-16 grid. Every unit outside it sees
+        identical pixels in both images, so its distance is exactly 0, and the spatial means keep
+        the full maps' sizes: the value is the full-image one to float rounding (a test checks it
+        against crop=False). An object covering part of an 800 px test view leaves ~40% of the
+        pixels out."""
+        a, b = (np.ascontiguousarray(i, np.float32) for i in (img0, img1))
+        H, W = a.shape[:2]
+        window = (slice(None), slice(None))
+        if crop and self.backbone == "vgg":
+            ys, xs = np.nonzero((a != b).any(-1))
+            if len(ys) == 0:
+                return 0.0
+            extent, stride = self.vgg_receptive_field()
+            lo = [max(0, (int(c.min()) - extent) // stride * stride) for c in (ys, xs)]
+            hi = [min(n, -(-(int(c.max()) + 1 + extent) // stride) * stride) for c, n in ((ys, H), (xs, W))]
+            window = (slice(lo[0], hi[0]), slice(lo[1], hi[1]))
         # Both images in one batch, channels-last: oneDNN's fastest CPU convolution layout (VGG on two
         # 800 px test views: 11.3 -> 9.4 s on 2 cores; values agree to 1e-8).
-        x = torch.stack([torch.from_numpy(np.ascontiguousarray(i, np.float32)).permute(2, 0, 1) for i in (img0, img1)])
+        x = torch.stack([torch.from_numpy(i[window]).permute(2, 0, 1) for i in (a, b)])
         x = ((x * 2 - 1) - SHIFT) / SCALE
         total = 0.0
-        for f, w in zip(self.features(x.contiguous(memory_format=torch.channels_last)), self.heads):
+        for level, (f, w) in enumerate(zip(self.features(x.contiguous(memory_format=torch.channels_last)), self.heads)):
             f0, f1 = f[:1], f[1:]
             n0 = f0 / (f0.pow(2).sum(1, keepdim=True).sqrt() + 1e-10)
             n1 = f1 / (f1.pow(2).sum(1, keepdim=True).sqrt() + 1e-10)
-            total += float(F.conv2d((n0 - n1) ** 2, w).mean())
+            area = (H >> level) * (W >> level) if window[0].start is not None else f.shape[-2] * f.shape[-1]  # VGG's 2x2 pools floor
+            total += float(F.conv2d((n0 - n1) ** 2, w).sum()) / area
         return total
 
 
