@@ -6,8 +6,10 @@
 fit() trains (resuming from the work folder's checkpoint, or loading a finished run with the same
 configuration), then writes the run outputs. Tracking binds each canonical query point to a
 primitive (`method.binding=silhouette`, the default: the nearest among those whose motion keeps the
-point inside (nearly) the most training masks; `nearest`: the paper's nearest primitive) and moves it with that
-primitive's rigid motion; meshes are the union of the primitive meshes; renders are the Gaussians.
+point inside (nearly) the most training masks; `nearest`: the paper's nearest primitive) and moves it with the
+rigid motion of that primitive's part (`method.motion=part`, the default: primitives grouped by the joint
+their centres follow, dynprim_bench.articulation) or of the primitive itself (`motion=primitive`, the
+paper's); meshes are the union of the primitive meshes; renders are the Gaussians.
 """
 from __future__ import annotations
 
@@ -39,9 +41,27 @@ def _section_defaults(cls) -> dict:
     return {f: None for f in cls.__dataclass_fields__}
 
 
+def rigid_parts(tracks: np.ndarray, points: np.ndarray, part: np.ndarray) -> np.ndarray:
+    """Tracks [T, N, 3] made rigid per part: the points [N, 3] of part p (part [N]) moved, at every
+    frame, by the rigid transform that best maps them onto their tracks (least squares, Kabsch).
+    Parts of fewer than three points keep their tracks."""
+    from dynprim_bench.articulation import kabsch
+
+    out = tracks.copy()
+    for p in np.unique(part):
+        idx = np.nonzero(part == p)[0]
+        if len(idx) < 3:
+            continue
+        for t in range(len(tracks)):
+            M = kabsch(points[idx], tracks[t, idx])
+            out[t, idx] = points[idx] @ M[:3, :3].T + M[:3, 3]
+    return out
+
+
 class DPrismMethod(Method):
     name = "dprism"
     default_options = {"preset": "auto", "progress": True, "binding": "silhouette", "binding_tolerance": binding.DEFAULT_TOLERANCE,
+                       "motion": "part",
                        "model": _section_defaults(ModelConfig), "loss": _section_defaults(LossConfig),
                        "train": _section_defaults(TrainConfig), "control": _section_defaults(ControlConfig)}
     SECTIONS = ("model", "loss", "train", "control")
@@ -164,25 +184,48 @@ class DPrismMethod(Method):
         return self._owner_value
 
     @torch.no_grad()
-    def joints(self, query: TrackQuery, times):
+    def _parts(self, times, canonical_time: float):
         """Primitives grouped by rigid relative motion, the group that moves least as the base, a
-        joint fitted per other group (dynprim_bench.articulation); a joint's points are the query
-        points bound to its primitives."""
+        joint fitted per other group (dynprim_bench.articulation), computed once per time grid.
+        Returns (labels [K] with -1 for primitives that do not answer, joints with `child` =
+        primitive indices)."""
         from dynprim_bench import articulation
 
-        alive = np.nonzero(self.alive)[0]
-        poses = self._poses(times)[:, alive]
-        c = int(np.argmin(np.abs(np.asarray(times) - query.canonical_time)))
-        volumes = self.model.prims.volume().numpy()[alive]
-        # a learned primitive's orientation is loosely pinned by its images, its centre well:
-        # joints come from centre tracks (use_rotations=False)
-        _, _, joints = articulation.articulate(poses, poses[c, :, :3, 3], c, volumes, use_rotations=False)
+        times = np.asarray(times, dtype=np.float64)
+        key = (times.tobytes(), float(canonical_time))
+        if getattr(self, "_parts_key", None) != key:
+            alive = np.nonzero(self.alive)[0]
+            poses = self._poses(times)[:, alive]
+            c = int(np.argmin(np.abs(times - canonical_time)))
+            volumes = self.model.prims.volume().numpy()[alive]
+            # a learned primitive's orientation is loosely pinned by its images, its centre well:
+            # joints come from centre tracks (use_rotations=False)
+            labels, _, joints = articulation.articulate(poses, poses[c, :, :3, 3], c, volumes, use_rotations=False)
+            full = np.full(len(self.alive), -1)
+            full[alive] = labels
+            for j in joints:
+                j.child = alive[j.child]
+            self._parts_key, self._parts_value = key, (full, joints)
+        return self._parts_value
+
+    def joints(self, query: TrackQuery, times):
+        """The fitted joints of _parts(); a joint's points are the query points bound to its primitives."""
+        import copy
+
         owner = self._owner(query)
+        joints = copy.deepcopy(self._parts(times, query.canonical_time)[1])
         for j in joints:
-            j.child = np.isin(owner, alive[j.child])
+            j.child = np.isin(owner, j.child)
         return joints
 
     def track(self, query: TrackQuery, times):
+        """Each point moved with its primitive's rigid motion (`motion=primitive`), or (`motion=part`,
+        the default) with its part's: per frame, the rigid fit (Kabsch) of the part's points as their
+        primitives move them, parts as in _parts(). A part's primitives move only roughly as one
+        body; the fit gives the part one motion, as the object has."""
+        motion = self.options.get("motion") or "part"
+        if motion not in ("part", "primitive"):
+            raise BenchmarkError(f"method 'dprism': unknown motion {motion!r} (part or primitive)")
         owner = self._owner(query)
         poses = self._poses(times)
         canon = self._poses([query.canonical_time])[0]
@@ -191,6 +234,8 @@ class DPrismMethod(Method):
             rel = poses[:, k] @ np.linalg.inv(canon[k])  # [T, 4, 4] its motion from the canonical time
             idx = np.nonzero(owner == k)[0]
             out[:, idx] = np.einsum("tij,nj->tni", rel[:, :3, :3], query.points[idx]) + rel[:, None, :3, 3]
+        if motion == "part":
+            out = rigid_parts(out, query.points, self._parts(times, query.canonical_time)[0][owner])
         return out
 
     def meshes(self, times):

@@ -6,6 +6,7 @@ import torch
 import trimesh
 
 from dynprim_bench.adapters import TrackQuery
+from dynprim_bench.errors import BenchmarkError
 from generators.camera_path import intrinsics, look_at
 from method import losses
 from method.config import apply_overrides, preset
@@ -446,7 +447,7 @@ def test_track_moves_each_point_with_its_own_primitive_from_the_canonical_time()
     start = np.eye(4)
     start[2, 3] = 0.5  # primitive 1 sits at z = 0.5 at the canonical time 0
     poses = {0.0: np.stack([np.eye(4), start]), 1.0: np.stack([slide, turn @ start])}  # [K=2, 4, 4] per time
-    method = DPrismMethod()
+    method = DPrismMethod(motion="primitive")
     method._poses = lambda times: np.stack([poses[float(t)] for t in times])
     points = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.5], [0.0, 2.0, 0.0]])
     method._owner = lambda query: np.array([1, 0, 1])
@@ -454,6 +455,44 @@ def test_track_moves_each_point_with_its_own_primitive_from_the_canonical_time()
     out = method.track(query, np.array([0.0, 1.0]))
     np.testing.assert_allclose(out[0], points)  # the canonical time leaves every point in place
     np.testing.assert_allclose(out[1], [[0.0, 1.0, 0.0], [2.0, 0.0, 0.5], [-2.0, 0.0, 0.0]], atol=1e-12)
+
+
+def test_rigid_parts_gives_each_part_its_least_squares_rigid_motion():
+    from method.adapter import rigid_parts
+    square = np.array([[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0]])
+    pair = np.array([[5.0, 0, 0], [6, 0, 0]])
+    points = np.vstack([square, pair])
+    part = np.array([0, 0, 0, 0, 1, 1])
+    tracks = np.stack([points, points + [1.0, 0, 0]])  # [T=2, N, 3]: everything slides 1 along x at t1
+    tracks[1, 0, 0] += 0.4  # one point of the square slides 0.4 further, radially (no turn)
+    tracks[1, 5] = [6.0, 3.0, 0.0]  # the pair is not rigid, but a part of two points keeps its tracks
+    out = rigid_parts(tracks, points, part)
+    np.testing.assert_allclose(out[0], points, atol=1e-12)
+    np.testing.assert_allclose(out[1, :4], square + [1.1, 0, 0], atol=1e-12)  # the mean slide, no rotation
+    np.testing.assert_array_equal(out[1, 4:], tracks[1, 4:])
+    turn = np.eye(4)
+    turn[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
+    rigid = np.stack([points, points @ turn[:3, :3].T + [0, 0, 2.0]])
+    np.testing.assert_allclose(rigid_parts(rigid, points, part), rigid, atol=1e-12)  # rigid tracks stay as they are
+
+
+def test_part_motion_moves_the_points_of_a_part_as_one_body():
+    from method.adapter import DPrismMethod
+    method = DPrismMethod()  # motion=part
+    slide = np.eye(4)
+    slide[0, 3] = 0.4  # primitive 1 slides 0.4 along x at t = 1, primitive 0 stays
+    method._poses = lambda times: np.stack([np.stack([np.eye(4), slide if t else np.eye(4)]) for t in times])
+    points = np.array([[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0]])
+    method._owner = lambda query: np.array([0, 0, 1, 1])
+    method._parts = lambda times, c: (np.array([0, 0]), [])  # both primitives in one part
+    query = TrackQuery(points, 0.0, np.zeros(4, int), np.zeros((4, 3)), 0)
+    out = method.track(query, np.array([0.0, 1.0]))
+    np.testing.assert_allclose(out[0], points, atol=1e-12)
+    np.testing.assert_allclose(out[1], points + [0.2, 0, 0], atol=1e-12)  # the best rigid fit: half the slide, no turn
+    method._parts = lambda times, c: (np.array([0, 1]), [])  # two parts: each keeps its primitive's motion
+    np.testing.assert_allclose(method.track(query, np.array([0.0, 1.0]))[1], points + [[0, 0, 0], [0, 0, 0], [0.4, 0, 0], [0.4, 0, 0]], atol=1e-12)
+    with pytest.raises(BenchmarkError, match="unknown motion"):
+        DPrismMethod(motion="wobbly").track(query, np.array([0.0]))
 
 
 def test_the_network_sees_the_canonical_centres_without_gradient(tiny_door):
