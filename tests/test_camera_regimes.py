@@ -50,8 +50,10 @@ def test_orbit_is_unchanged_against_the_fixture_made_before_regimes():
         cfg = _regime("orbit")
         c2w = camera_path.train_path(times, cfg, stage_rng(seed, "camera_path"))
         test = camera_path.held_out_views(c2w[subset_indices(n, 5)], 5, cfg, stage_rng(seed, "test_views"))
-        assert c2w.tobytes() == ref[f"train_seed{seed}_n{n}"].tobytes()
-        assert test.tobytes() == ref[f"test_seed{seed}_n{n}"].tobytes()
+        # to 1e-14, not bytes: numpy's SIMD trig differs by an ulp between CPUs with and without
+        # AVX-512 (2.2e-16 on an AMD EPYC against the fixture made on an Intel Xeon)
+        np.testing.assert_allclose(c2w, ref[f"train_seed{seed}_n{n}"], rtol=0, atol=1e-14)
+        np.testing.assert_allclose(test, ref[f"test_seed{seed}_n{n}"], rtol=0, atol=1e-14)
 
 
 def test_orbit_build_files_are_byte_identical_to_the_fixture(tmp_path):
