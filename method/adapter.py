@@ -78,7 +78,21 @@ class DPrismMethod(Method):
         except ValueError as exc:
             raise BenchmarkError(f"method 'dprism': {exc}") from None
 
+    def _tracking_options(self) -> tuple[str, float, str]:
+        """(binding, binding_tolerance, motion), checked: a bad one is named before any training."""
+        mode = self.options.get("binding") or "silhouette"
+        if mode not in ("silhouette", "nearest"):
+            raise BenchmarkError(f"method 'dprism': unknown binding {mode!r} (silhouette or nearest)")
+        tolerance = float(self.options.get("binding_tolerance", binding.DEFAULT_TOLERANCE))
+        if not 0.0 <= tolerance < 1.0:
+            raise BenchmarkError(f"method 'dprism': binding_tolerance must be in [0, 1), got {tolerance}")
+        motion = self.options.get("motion") or "part"
+        if motion not in ("part", "primitive"):
+            raise BenchmarkError(f"method 'dprism': unknown motion {motion!r} (part or primitive)")
+        return mode, tolerance, motion
+
     def fit(self, sequence, workdir):
+        self._tracking_options()
         workdir = Path(workdir or "runs/dprism")
         self.seq = sequence
         self.cfg = self.config_for(sequence.meta.get("object", sequence.name))
@@ -156,12 +170,7 @@ class DPrismMethod(Method):
         `binding=silhouette` (default): the same among the primitives whose motion keeps the point
         inside nearly the most training masks (within `binding_tolerance` of the best count,
         method/binding.py)."""
-        mode = self.options.get("binding") or "silhouette"
-        if mode not in ("silhouette", "nearest"):
-            raise BenchmarkError(f"method 'dprism': unknown binding {mode!r} (silhouette or nearest)")
-        tolerance = float(self.options.get("binding_tolerance", binding.DEFAULT_TOLERANCE))
-        if not 0.0 <= tolerance < 1.0:
-            raise BenchmarkError(f"method 'dprism': binding_tolerance must be in [0, 1), got {tolerance}")
+        mode, tolerance = self._tracking_options()[:2]
         sdf = self.signed_distance(points, t)
         if mode == "nearest":
             return sdf.argmin(0)
@@ -223,9 +232,7 @@ class DPrismMethod(Method):
         the default) with its part's: per frame, the rigid fit (Kabsch) of the part's points as their
         primitives move them, parts as in _parts(). A part's primitives move only roughly as one
         body; the fit gives the part one motion, as the object has."""
-        motion = self.options.get("motion") or "part"
-        if motion not in ("part", "primitive"):
-            raise BenchmarkError(f"method 'dprism': unknown motion {motion!r} (part or primitive)")
+        motion = self._tracking_options()[2]
         owner = self._owner(query)
         poses = self._poses(times)
         canon = self._poses([query.canonical_time])[0]

@@ -493,6 +493,10 @@ def test_part_motion_moves_the_points_of_a_part_as_one_body():
     np.testing.assert_allclose(method.track(query, np.array([0.0, 1.0]))[1], points + [[0, 0, 0], [0, 0, 0], [0.4, 0, 0], [0.4, 0, 0]], atol=1e-12)
     with pytest.raises(BenchmarkError, match="unknown motion"):
         DPrismMethod(motion="wobbly").track(query, np.array([0.0]))
+    for bad, message in (({"motion": "wobbly"}, "unknown motion"), ({"binding": "closest"}, "unknown binding"),
+                         ({"binding_tolerance": 1.5}, "binding_tolerance must be")):
+        with pytest.raises(BenchmarkError, match=message):
+            DPrismMethod(**bad).fit(None, None)  # named before the sequence is read or anything trains
 
 
 def test_the_network_sees_the_canonical_centres_without_gradient(tiny_door):
