@@ -1,0 +1,138 @@
+"""The README's result tables, built from the result files (never typed by hand).
+
+    python -m dynprim_bench.summary                     # prints the tables
+    python -m dynprim_bench.summary readme=README.md    # rewrites the README's marked blocks
+
+One table per camera path compares a method (default `dprism`) with the `static` and `rigid`
+baselines on each object; one more gives the method's joint errors on the hemisphere. In a README,
+each table lives between `<!-- summary:<name> -->` and `<!-- /summary:<name> -->` (names:
+`hemisphere`, `orbit`, `articulation`); the text around the markers is left as it is.
+"""
+from __future__ import annotations
+
+import re
+import sys
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from .errors import BenchmarkError
+from .io import write_text
+from .leaderboard import PAPER_REGIME, check_one_dataset, load_records, paper_rows
+from .names import OBJECTS, REGIMES
+
+BASELINES = ("static", "rigid")
+
+
+def _fmt(value, digits: int, bold: bool = False) -> str:
+    if value is None or value != value:
+        return "–"
+    text = f"{value:.{digits}f}"
+    return f"**{text}**" if bold else text
+
+
+def _by_key(records: list[dict]) -> dict[tuple[str, str, str], dict]:
+    return {(r["method"], r["object"], r.get("camera_path", "orbit")): r for r in records}
+
+
+def _minutes(record: dict) -> str:
+    """'train / train + scoring' minutes of a run, from what its record says it spent."""
+    train = (record.get("method_info") or {}).get("train") or {}
+    seconds = record.get("seconds") or {}
+    if "seconds" not in train:
+        return "–"
+    scoring = sum(v for k, v in seconds.items() if k != "fit")
+    return f"{train['seconds'] / 60:.1f} / {(train['seconds'] + scoring) / 60:.1f}"
+
+
+def comparison_table(records: list[dict], regime: str, method: str = "dprism") -> str:
+    """Markdown: per object, `static` / `rigid` / method for EPE and delta_0.10 (with the paper's
+    D-Prism delta_0.10 in brackets on the paper's regime), the method's delta_0.05, CD_d and EMD_d
+    beside `static`'s, PSNR, and the method's train / train + scoring minutes."""
+    rows = _by_key(records)
+    paper = paper_rows()
+    paper = paper[(paper["method"] == "D-Prism") & (paper["metric"] == "delta_0.10")].set_index("object")["value"]
+    lines = ["| object | omega / Omega | EPE | method delta_0.05 | delta_0.10 | CD_d 1e-3 static / method | "
+             "EMD_d static / method | PSNR | train / train + scoring min |", "|---|---|---|---|---|---|---|---|---|"]
+    for obj in OBJECTS:
+        ours = rows.get((method, obj, regime))
+        if ours is None:
+            continue
+        base = [rows.get((b, obj, regime), {}).get("metrics", {}) for b in BASELINES]
+        m = ours["metrics"]
+        emf = ours.get("sequence", {}).get("emf") or {}
+        omega = f"{_fmt(emf.get('omega_deg_per_frame'), 1)} / {_fmt(emf.get('Omega'), 0)}"
+        epe = " / ".join([_fmt(b.get("EPE"), 3) for b in base] + [_fmt(m.get("EPE"), 3, bold=True)])
+        d10 = " / ".join([_fmt(b.get("delta_0.10"), 3) for b in base] + [_fmt(m.get("delta_0.10"), 3, bold=True)])
+        if regime == PAPER_REGIME and obj in paper.index:
+            d10 += f" ({paper[obj]:.3f})"
+        cd = f"{_fmt(base[0].get('CD_d_1e-3'), 2)} / {_fmt(m.get('CD_d_1e-3'), 2)}"
+        emd = f"{_fmt(base[0].get('EMD_d'), 3)} / {_fmt(m.get('EMD_d'), 3)}"
+        lines.append(f"| {obj} | {omega} | {epe} | {_fmt(m.get('delta_0.05'), 3)} | {d10} | {cd} | {emd} | "
+                     f"{_fmt(m.get('PSNR'), 1)} | {_minutes(ours)} |")
+    return "\n".join(lines)
+
+
+def articulation_table(records: list[dict], regime: str = PAPER_REGIME, method: str = "dprism") -> str:
+    """Markdown: per object, GT / predicted joint counts and the method's joint errors."""
+    rows = _by_key(records)
+    lines = ["| object | GT joints / predicted | axis error deg | axis position error | type accuracy | state error deg |",
+             "|---|---|---|---|---|---|"]
+    for obj in OBJECTS:
+        ours = rows.get((method, obj, regime))
+        if ours is None or "articulation" not in ours:
+            continue
+        art, m = ours["articulation"], ours["metrics"]
+        lines.append(f"| {obj} | {len(art.get('joints', []))} / {art.get('predicted_joints', 0)} | "
+                     f"{_fmt(m.get('joint_axis_err_deg'), 1)} | {_fmt(m.get('joint_pos_err'), 3)} | "
+                     f"{_fmt(m.get('joint_type_acc'), 2)} | {_fmt(m.get('joint_state_err_deg'), 1)} |")
+    return "\n".join(lines)
+
+
+def tables(results_dir: Path, method: str = "dprism", data_dir: Path | None = None) -> dict[str, str]:
+    """{name: markdown table} for every camera path the method has results on, and `articulation`."""
+    records, _ = load_records(results_dir, data_dir)
+    check_one_dataset(records)
+    have = {r.get("camera_path", "orbit") for r in records if r["method"] == method}
+    out = {regime: comparison_table(records, regime, method) for regime in REGIMES if regime in have}
+    if PAPER_REGIME in have:
+        out["articulation"] = articulation_table(records, PAPER_REGIME, method)
+    return out
+
+
+def replace_blocks(text: str, blocks: dict[str, str], where: str = "README") -> str:
+    """text with each `<!-- summary:name -->...<!-- /summary:name -->` block's body replaced; a
+    block the text has no markers for is an error naming it, and markers without a table stay."""
+    for name, body in blocks.items():
+        pattern = re.compile(rf"(<!-- summary:{re.escape(name)} -->\n).*?(<!-- /summary:{re.escape(name)} -->)", re.S)
+        if not pattern.search(text):
+            raise BenchmarkError(f"{where}: no '<!-- summary:{name} -->' ... '<!-- /summary:{name} -->' block "
+                                 f"to write the {name} table into")
+        text = pattern.sub(lambda match: match.group(1) + body + "\n" + match.group(2), text)
+    return text
+
+
+def main(argv=None) -> int:
+    cfg = OmegaConf.merge(OmegaConf.create({"results_dir": "results", "method": "dprism", "readme": None, "data_dir": None}),
+                          OmegaConf.from_dotlist(list(sys.argv[1:] if argv is None else argv)))
+    try:
+        blocks = tables(Path(cfg.results_dir), cfg.method, Path(cfg.data_dir) if cfg.data_dir else None)
+        if not blocks:
+            raise BenchmarkError(f"{cfg.results_dir}: no results of method {cfg.method!r}")
+        if cfg.readme is None:
+            for name, body in blocks.items():
+                print(f"## {name}\n\n{body}\n")
+            return 0
+        readme = Path(cfg.readme)
+        if not readme.is_file():
+            raise BenchmarkError(f"{readme}: no such file")
+        write_text(replace_blocks(readme.read_text(), blocks, str(readme)), readme)
+        print(f"{readme}: rewrote the {', '.join(blocks)} tables")
+        return 0
+    except BenchmarkError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,68 @@
+"""The README's result tables: built from metrics.json records, written into marked README blocks."""
+import json
+
+import pytest
+
+from dynprim_bench.errors import BenchmarkError
+from dynprim_bench.summary import main, replace_blocks, tables
+
+
+def _record(results, method, metrics, regime="hemisphere", **extra):
+    folder = results / method / ("door" if regime == "hemisphere" else f"door-{regime}")
+    folder.mkdir(parents=True)
+    record = {"method": method, "object": "door", "camera_path": regime, "metrics": metrics,
+              "sequence": {"name": folder.name, "fingerprint": regime, "emf": {"omega_deg_per_frame": 73.04, "Omega": 1779.4}},
+              **extra}
+    (folder / "metrics.json").write_text(json.dumps(record))
+
+
+@pytest.fixture
+def results(tmp_path):
+    out = tmp_path / "results"
+    _record(out, "static", {"EPE": 0.1856, "delta_0.10": 0.4708, "CD_d_1e-3": 19.96, "EMD_d": 0.1801})
+    _record(out, "rigid", {"EPE": 0.1433, "delta_0.10": 0.4357})
+    _record(out, "dprism", {"EPE": 0.04375, "delta_0.05": 0.8077, "delta_0.10": 0.95748, "CD_d_1e-3": 0.3799,
+                            "EMD_d": 0.0676, "PSNR": 30.267, "joint_axis_err_deg": 2.6024, "joint_pos_err": 0.10493,
+                            "joint_type_acc": 1.0, "joint_state_err_deg": 28.637},
+            method_info={"train": {"seconds": 367.4}}, seconds={"fit": 370.0, "tracking": 18.6, "mesh": 34.2, "render": 90.9},
+            articulation={"joints": [{"gt_type": "revolute"}], "predicted_joints": 7})
+    return out
+
+
+def test_tables_give_the_baselines_the_method_and_the_papers_delta(results):
+    out = tables(results)
+    assert set(out) == {"hemisphere", "articulation"}  # no orbit record, no orbit table
+    row = out["hemisphere"].splitlines()[2]
+    # train 367.4 s = 6.1 min; + scoring 143.7 s = 8.5 min; the paper's D-Prism door delta_0.10 is 0.990
+    assert row == ("| door | 73.0 / 1779 | 0.186 / 0.143 / **0.044** | 0.808 | 0.471 / 0.436 / **0.957** (0.990) | "
+                   "19.96 / 0.38 | 0.180 / 0.068 | 30.3 | 6.1 / 8.5 |")
+    assert out["articulation"].splitlines()[2] == "| door | 1 / 7 | 2.6 | 0.105 | 1.00 | 28.6 |"
+
+
+def test_orbit_rows_have_no_paper_column_and_missing_values_are_dashes(results):
+    _record(results, "dprism", {"EPE": 0.124, "delta_0.10": 0.5556}, regime="orbit")
+    row = tables(results)["orbit"].splitlines()[2]
+    assert row == "| door | 73.0 / 1779 | – / – / **0.124** | – | – / – / **0.556** | – / – | – / – | – | – |"
+
+
+def test_readme_blocks_are_replaced_and_the_text_around_them_kept(results, tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text("intro\n<!-- summary:hemisphere -->\nold\n<!-- /summary:hemisphere -->\nmiddle\n"
+                      "<!-- summary:articulation -->\n<!-- /summary:articulation -->\nend\n")
+    assert main([f"results_dir={results}", f"readme={readme}"]) == 0
+    text = readme.read_text()
+    assert "old" not in text and text.startswith("intro\n<!-- summary:hemisphere -->\n| object |")
+    assert "**0.957** (0.990)" in text and "| door | 1 / 7 |" in text
+    assert text.endswith("<!-- /summary:articulation -->\nend\n") and "\nmiddle\n" in text
+    assert main([f"results_dir={results}", f"readme={readme}"]) == 0
+    assert readme.read_text() == text  # rewriting is idempotent
+
+
+def test_a_readme_without_a_block_is_named_and_left_untouched(results, tmp_path, capsys):
+    readme = tmp_path / "README.md"
+    readme.write_text("<!-- summary:hemisphere -->\n<!-- /summary:hemisphere -->\n")
+    assert main([f"results_dir={results}", f"readme={readme}"]) == 2
+    assert "no '<!-- summary:articulation -->'" in capsys.readouterr().err
+    assert readme.read_text() == "<!-- summary:hemisphere -->\n<!-- /summary:hemisphere -->\n"
+    with pytest.raises(BenchmarkError, match="x.md: no '<!-- summary:orbit"):
+        replace_blocks("", {"orbit": "| a |"}, "x.md")
