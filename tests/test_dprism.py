@@ -264,7 +264,7 @@ def test_tile_silhouette_matches_brute_force_and_compiled(seed):
     # inside a primitive the mask is exactly its opacity, and no pile of faces pushes it past the
     # union of the two primitives
     assert (m_t >= alpha.min() - 1e-5).float().mean() > 0.02
-    assert float(m_t.max()) <= float(1 - (1 - alpha).prod()) + 1e-5
+    assert float(m_t.detach().max()) <= float(1 - (1 - alpha).prod()) + 1e-5
     if cpu_ext.available():
         (m_c,), g_c = _grads(lambda v, a: (cpu_ext.soft_silhouette_cpp(v, faces, group, a, cam, 1.0),), [verts, alpha], w)
         torch.testing.assert_close(m_c, m_t, atol=1e-5, rtol=0)
