@@ -43,24 +43,15 @@ def live_units(net: DeformNetwork, T: torch.Tensor, times: torch.Tensor) -> list
 def trace(sequence: Path, until: int, every: int, options: dict) -> None:
     import tempfile
 
-    import numpy as np
-
     from dynprim_bench.sequence import load_sequence
     from dynprim_bench.threads import configure_threads
     from method.adapter import DPrismMethod
-    from method.config import apply_overrides
-    from method.control import AdaptiveControl
-    from method.data import TrainingData
-    from method.train import Trainer
 
     configure_threads()
     seq = load_sequence(sequence)
-    cfg = apply_overrides(DPrismMethod().config_for(seq.meta.get("object", seq.name)), options)
-    data = TrainingData.from_sequence(seq, cfg.train.resolution, crop=cfg.train.crop)
-    extent = float(np.ptp(np.asarray(data.motion_range), axis=0).max())
     times = torch.linspace(0, 1, 50)
     with tempfile.TemporaryDirectory() as work:
-        trainer = Trainer(cfg, data, Path(work), AdaptiveControl(cfg.control, extent, Path(work) / "control.jsonl"), progress=False)
+        trainer = DPrismMethod(progress=False, seed=0, **options).make_trainer(seq, Path(work))
         while trainer.iteration < min(until, trainer.total):
             trainer.step()
             if trainer.iteration % every == 0:

@@ -95,13 +95,8 @@ class DPrismMethod(Method):
         self._tracking_options()
         workdir = Path(workdir or "runs/dprism")
         self.seq = sequence
-        self.cfg = self.config_for(sequence.meta.get("object", sequence.name))
-        data = TrainingData.from_sequence(sequence, self.cfg.train.resolution, crop=self.cfg.train.crop)
-        extent = float(np.ptp(np.asarray(data.motion_range), axis=0).max())
-        controller = (AdaptiveControl(self.cfg.control, extent, Path(workdir) / "control_log.jsonl")
-                      if self.cfg.control.enabled else NoControl())
-        self.trainer = Trainer(self.cfg, data, workdir, controller=controller, progress=bool(self.options.get("progress", True)))
-        self.pixel_scale = data.pixel_scale
+        self.trainer = self.make_trainer(sequence, workdir)
+        self.pixel_scale = self.trainer.data.pixel_scale
         try:
             self.train_info = self.trainer.run()
         except ValueError as exc:  # a checkpoint of another version or configuration
@@ -110,6 +105,16 @@ class DPrismMethod(Method):
         self.workdir = workdir
         self.refresh_alive()
         self._export(sequence)
+
+    def make_trainer(self, sequence, workdir: Path) -> Trainer:
+        """The Trainer fit() runs: this object's configuration for the sequence, its training images
+        and adaptive control (sets self.cfg)."""
+        self.cfg = self.config_for(sequence.meta.get("object", sequence.name))
+        data = TrainingData.from_sequence(sequence, self.cfg.train.resolution, crop=self.cfg.train.crop)
+        extent = float(np.ptp(np.asarray(data.motion_range), axis=0).max())
+        controller = (AdaptiveControl(self.cfg.control, extent, Path(workdir) / "control_log.jsonl")
+                      if self.cfg.control.enabled else NoControl())
+        return Trainer(self.cfg, data, workdir, controller=controller, progress=bool(self.options.get("progress", True)))
 
     def refresh_alive(self) -> None:
         """Which primitives answer (opacity above the pruning threshold; all if none is), read
