@@ -45,6 +45,40 @@ def _minutes(record: dict) -> str:
     return f"{train['seconds'] / 60:.1f} / {(train['seconds'] + scoring) / 60:.1f}"
 
 
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def config_differences(record: dict, reference: dict) -> list[str]:
+    """`key=value (reference: value)` for every setting of the method's own configuration
+    (method_info.config) in which `record` differs from `reference`, sorted by key."""
+    a = _flat((record.get("method_info") or {}).get("config") or {})
+    b = _flat((reference.get("method_info") or {}).get("config") or {})
+    show = lambda v: f"{v:.4g}" if isinstance(v, float) else str(v)  # noqa: E731
+    return [f"{k}={show(a.get(k))} ({show(b.get(k))})" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+
+
+def stale_note(records: list[dict], regime: str, method: str = "dprism") -> str:
+    """A line naming the objects whose `regime` run was trained with another configuration than
+    the same object's run on the paper's regime (empty when none is)."""
+    rows = _by_key(records)
+    objects_by_difference: dict[str, list[str]] = {}
+    for obj in OBJECTS:
+        ours, ref = rows.get((method, obj, regime)), rows.get((method, obj, PAPER_REGIME))
+        if ours is not None and ref is not None and (diff := config_differences(ours, ref)):
+            objects_by_difference.setdefault(", ".join(diff), []).append(obj)
+    if not objects_by_difference:
+        return ""
+    return (f"\nTrained with another configuration than the {PAPER_REGIME} run (that run's value in brackets): "
+            + "; ".join(f"{', '.join(objs)}: {diff}" for diff, objs in objects_by_difference.items()) + ".")
+
+
 def comparison_table(records: list[dict], regime: str, method: str = "dprism") -> str:
     """Markdown: per object, `static` / `rigid` / method for EPE and delta_0.10 (with the paper's
     D-Prism delta_0.10 in brackets on the paper's regime), the method's delta_0.05, CD_d and EMD_d
@@ -70,6 +104,8 @@ def comparison_table(records: list[dict], regime: str, method: str = "dprism") -
         emd = f"{_fmt(base[0].get('EMD_d'), 3)} / {_fmt(m.get('EMD_d'), 3)}"
         lines.append(f"| {obj} | {omega} | {epe} | {_fmt(m.get('delta_0.05'), 3)} | {d10} | {cd} | {emd} | "
                      f"{_fmt(m.get('PSNR'), 1)} | {_minutes(ours)} |")
+    if regime != PAPER_REGIME and (note := stale_note(records, regime, method)):
+        lines.append(note)
     return "\n".join(lines)
 
 

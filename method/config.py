@@ -15,6 +15,11 @@ PAPER_OBJECTS = {
 
 
 CPU_MAX_START = 25  # the cpu preset's cap on the paper's K
+# The cpu preset's opacity lr, as a share of lr_primitive. Opacities start at 0.9 and the parsimony
+# loss lowers all of them at about this rate per Adam step, so over 6,400 steps it must stay under
+# ~1/15 or most primitives end below the 0.3 threshold together (at 0.1 the pliers ended with 4 of
+# 22 above it, delta_0.10 0.930; docs/2026-12-18b-opacity-rate.md).
+OPACITY_LR_SCALE = 1 / 15
 
 
 @dataclass
@@ -111,9 +116,10 @@ class DPrismConfig:
 
 def preset(name: str, object_name: str | None = None) -> DPrismConfig:
     """`paper`: the paper's schedule and per-object K / N_gs / s_scene. `cpu`: the same model at
-    low resolution with few Gaussians and 4,500 iterations (~10 min per object on 2 cores; 4,000
+    low resolution with few Gaussians and 6,500 iterations (~11 min per object on 2 cores; 6,000
     main iterations: on the paper regime's door 1,300 left the leaf's motion half learned, delta_0.10
-    0.66 -> 0.84 with the oracle-binding ceiling 0.76 -> 1.00, docs/2026-12-15-dprism-paper-regime.md)."""
+    0.66 -> 0.84 with the oracle-binding ceiling 0.76 -> 1.00, docs/2026-12-15-dprism-paper-regime.md;
+    4,000 -> 6,000 followed the chair's front legs, docs/2026-12-18-cube-sunglasses-chair.md)."""
     K, n_gs, s_scene = PAPER_OBJECTS.get(object_name or "", PAPER_OBJECTS["dnerf"])
     if name == "paper":
         return DPrismConfig("paper", ModelConfig(n_primitives=K, n_gs=n_gs, s_scene=s_scene, gs_neighbours="shape"), LossConfig(),
@@ -126,8 +132,8 @@ def preset(name: str, object_name: str | None = None) -> DPrismConfig:
         # A short schedule needs faster rates; opacities move 10x slower than shapes so that
         # primitives settle before the mask and parsimony losses fade them, and L_vol acts only
         # during the warm-up ("early in optimisation").
-        train = TrainConfig(resolution=64, crop=1.2, warmup_iters=400, main_iters=4_000, refine_iters=100,
-                            lr_primitive=5e-3, lr_opacity_scale=0.1, lr_deform=1e-3, lr_sh=1e-2, lr_gaussian=1e-2,
+        train = TrainConfig(resolution=64, crop=1.2, warmup_iters=400, main_iters=6_000, refine_iters=100,
+                            lr_primitive=5e-3, lr_opacity_scale=OPACITY_LR_SCALE, lr_deform=1e-3, lr_sh=1e-2, lr_gaussian=1e-2,
                             refine_lr_scale=0.1, control_every=250, ckpt_every=250, log_every=25, backend="auto")
         loss = LossConfig(over_points=32, vol_until=0.0, range=1.0)
         # The paper's tau_g = 4e-5 is on 3DGS screen-space gradients at 800 px; the clone rule here

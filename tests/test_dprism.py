@@ -117,6 +117,16 @@ def test_cpu_preset_caps_the_starting_primitives_the_paper_preset_keeps_them():
     assert preset("paper", "pliers").model.n_primitives == 50
 
 
+def test_cpu_preset_opacities_cannot_fade_to_the_prune_threshold_within_its_schedule():
+    # Adam moves a logit by at most ~lr per step; from 0.9, crossing tau_alpha = 0.3 takes
+    # (logit(0.9) - logit(0.3)) / lr steps, which must exceed the whole warm-up + main schedule.
+    for obj in ("door", "pliers", "rubiks_cube"):
+        cfg = preset("cpu", obj)
+        lr = cfg.train.lr_primitive * cfg.train.lr_opacity_scale
+        steps = cfg.train.warmup_iters + cfg.train.main_iters
+        assert steps * lr < float(np.log(0.9 / 0.1) - np.log(0.3 / 0.7)), obj
+
+
 def test_zero_dT_head_leaves_primitives_in_place(tiny_door):
     from dynprim_bench.sequence import load_sequence
     from method.model import DPrism

@@ -41,8 +41,21 @@ def test_tables_give_the_baselines_the_method_and_the_papers_delta(results):
 
 def test_orbit_rows_have_no_paper_column_and_missing_values_are_dashes(results):
     _record(results, "dprism", {"EPE": 0.124, "delta_0.10": 0.5556}, regime="orbit")
-    row = tables(results)["orbit"].splitlines()[2]
-    assert row == "| door | 73.0 / 1779 | – / – / **0.124** | – | – / – / **0.556** | – / – | – / – | – | – |"
+    lines = tables(results)["orbit"].splitlines()
+    assert lines[2] == "| door | 73.0 / 1779 | – / – / **0.124** | – | – / – / **0.556** | – / – | – / – | – | – |"
+    assert len(lines) == 3  # both runs' configurations agree (neither has one): no note
+
+
+def test_an_orbit_run_trained_otherwise_than_the_hemisphere_run_is_named(results):
+    hemi = results / "dprism" / "door" / "metrics.json"
+    record = json.loads(hemi.read_text())
+    record["method_info"]["config"] = {"train": {"main_iters": 6000, "lr_opacity_scale": 1 / 15}, "model": {"n_gs": 120}}
+    hemi.write_text(json.dumps(record))
+    _record(results, "dprism", {"EPE": 0.124}, regime="orbit",
+            method_info={"config": {"train": {"main_iters": 4000, "lr_opacity_scale": 0.1}, "model": {"n_gs": 120}}})
+    assert tables(results)["orbit"].splitlines()[-1] == (
+        "Trained with another configuration than the hemisphere run (that run's value in brackets): "
+        "door: train.lr_opacity_scale=0.1 (0.06667), train.main_iters=4000 (6000).")
 
 
 def test_readme_blocks_are_replaced_and_the_text_around_them_kept(results, tmp_path):
