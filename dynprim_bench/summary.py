@@ -14,6 +14,7 @@ import re
 import sys
 from pathlib import Path
 
+import pandas as pd
 from omegaconf import OmegaConf
 
 from .errors import BenchmarkError
@@ -45,23 +46,21 @@ def _minutes(record: dict) -> str:
     return f"{train['seconds'] / 60:.1f} / {(train['seconds'] + scoring) / 60:.1f}"
 
 
-def _flat(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
+def _settings(record: dict) -> dict:
+    """The method's own configuration (method_info.config) as {"section.key": value}."""
+    config = (record.get("method_info") or {}).get("config") or {}
+    return pd.json_normalize(config, sep=".").iloc[0].to_dict() if config else {}
+
+
+def _show(value) -> str:
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
 
 
 def config_differences(record: dict, reference: dict) -> list[str]:
-    """`key=value (reference: value)` for every setting of the method's own configuration
-    (method_info.config) in which `record` differs from `reference`, sorted by key."""
-    a = _flat((record.get("method_info") or {}).get("config") or {})
-    b = _flat((reference.get("method_info") or {}).get("config") or {})
-    show = lambda v: f"{v:.4g}" if isinstance(v, float) else str(v)  # noqa: E731
-    return [f"{k}={show(a.get(k))} ({show(b.get(k))})" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+    """`key=value (reference's value)` for every setting of the method's own configuration in which
+    `record` differs from `reference`, sorted by key."""
+    a, b = _settings(record), _settings(reference)
+    return [f"{k}={_show(a.get(k))} ({_show(b.get(k))})" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
 
 
 def stale_note(records: list[dict], regime: str, method: str = "dprism") -> str:

@@ -15,10 +15,10 @@ PAPER_OBJECTS = {
 
 
 CPU_MAX_START = 25  # the cpu preset's cap on the paper's K
-# The cpu preset's opacity lr, as a share of lr_primitive. Opacities start at 0.9 and the parsimony
-# loss lowers all of them at about this rate per Adam step, so over 6,400 steps it must stay under
-# ~1/15 or most primitives end below the 0.3 threshold together (at 0.1 the pliers ended with 4 of
-# 22 above it, delta_0.10 0.930; docs/2026-12-18b-opacity-rate.md).
+# The cpu preset's opacity lr, as a share of lr_primitive. The parsimony loss lowers every opacity
+# (0.9 at the start) by about this lr per Adam step; 0.1 suited 4,400 steps, and 1/15 over 6,400 ends
+# them at the same ~0.5. At 0.1 over 6,400 steps they cross the 0.3 prune threshold together (the
+# pliers ended with 4 of 22 above it, delta_0.10 0.930; docs/2026-12-18b-opacity-rate.md).
 OPACITY_LR_SCALE = 1 / 15
 
 
@@ -116,10 +116,11 @@ class DPrismConfig:
 
 def preset(name: str, object_name: str | None = None) -> DPrismConfig:
     """`paper`: the paper's schedule and per-object K / N_gs / s_scene. `cpu`: the same model at
-    low resolution with few Gaussians and 6,500 iterations (~11 min per object on 2 cores; 6,000
-    main iterations: on the paper regime's door 1,300 left the leaf's motion half learned, delta_0.10
-    0.66 -> 0.84 with the oracle-binding ceiling 0.76 -> 1.00, docs/2026-12-15-dprism-paper-regime.md;
-    4,000 -> 6,000 followed the chair's front legs, docs/2026-12-18-cube-sunglasses-chair.md)."""
+    low resolution with few Gaussians and 6,500 iterations (7-10 min of training per object on 2
+    cores; 6,000 main iterations: on the paper regime's door 1,300 left the leaf's motion half
+    learned, delta_0.10 0.66 -> 0.84 with the oracle-binding ceiling 0.76 -> 1.00,
+    docs/2026-12-15-dprism-paper-regime.md; 4,000 -> 6,000 with the slower opacity rate below: door
+    EPE 0.044 -> 0.033, chest 0.179 -> 0.148, docs/2026-12-18b-opacity-rate.md)."""
     K, n_gs, s_scene = PAPER_OBJECTS.get(object_name or "", PAPER_OBJECTS["dnerf"])
     if name == "paper":
         return DPrismConfig("paper", ModelConfig(n_primitives=K, n_gs=n_gs, s_scene=s_scene, gs_neighbours="shape"), LossConfig(),
@@ -129,7 +130,7 @@ def preset(name: str, object_name: str | None = None) -> DPrismConfig:
         # double the step time; from 25 the chair scored better, the pliers about the same
         # (delta_0.10 0.994 vs 0.997; docs/2026-12-16c-binding-tolerance.md).
         model = ModelConfig(n_primitives=min(K, CPU_MAX_START), n_gs=120, s_scene=s_scene, ico_level=1, sh_degree=1, net_width=128, gs_neighbours="shape")
-        # A short schedule needs faster rates; opacities move 10x slower than shapes so that
+        # A short schedule needs faster rates; opacities move 15x slower than shapes so that
         # primitives settle before the mask and parsimony losses fade them, and L_vol acts only
         # during the warm-up ("early in optimisation").
         train = TrainConfig(resolution=64, crop=1.2, warmup_iters=400, main_iters=6_000, refine_iters=100,

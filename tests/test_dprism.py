@@ -118,13 +118,13 @@ def test_cpu_preset_caps_the_starting_primitives_the_paper_preset_keeps_them():
 
 
 def test_cpu_preset_opacities_cannot_fade_to_the_prune_threshold_within_its_schedule():
-    # Adam moves a logit by at most ~lr per step; from 0.9, crossing tau_alpha = 0.3 takes
-    # (logit(0.9) - logit(0.3)) / lr steps, which must exceed the whole warm-up + main schedule.
-    for obj in ("door", "pliers", "rubiks_cube"):
-        cfg = preset("cpu", obj)
-        lr = cfg.train.lr_primitive * cfg.train.lr_opacity_scale
-        steps = cfg.train.warmup_iters + cfg.train.main_iters
-        assert steps * lr < float(np.log(0.9 / 0.1) - np.log(0.3 / 0.7)), obj
+    # Adam moves a logit by at most ~lr per step; from the initial 0.9, crossing tau_alpha takes
+    # (logit(0.9) - logit(tau_alpha)) / lr steps, which must exceed the whole warm-up + main schedule.
+    cfg = preset("cpu", "door")
+    lr = cfg.train.lr_primitive * cfg.train.lr_opacity_scale
+    steps = cfg.train.warmup_iters + cfg.train.main_iters
+    margin = torch.logit(torch.tensor(0.9)) - torch.logit(torch.tensor(cfg.control.prune_opacity))
+    assert steps * lr < float(margin)
 
 
 def test_zero_dT_head_leaves_primitives_in_place(tiny_door):
