@@ -5,18 +5,21 @@
 Each variant is one `python -m dynprim_bench.evaluate method=dprism ...` run with a config
 override, written to results/ablations/<variant>/dprism/<object>/; the reference rows ("deform on",
 "clone on", tau_o = 0.7) are the main runs in results/dprism/<object>/ (run those first:
-`python -m dynprim_bench.evaluate method=dprism object=all`). Finished runs are reused. The table
-goes to results/ablations.md.
+`python -m dynprim_bench.evaluate method=dprism object=all`). A finished variant run is reused only
+when its configuration equals its reference's but for the variant's own setting; one trained with
+another preset is retrained. The table goes to results/ablations.md.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 from dynprim_bench.io import write_text
+from dynprim_bench.summary import config_differences
 
 DEFORM_OBJECT, CLONE_OBJECT, MERGE_OBJECT = "rubiks_cube", "sunglasses", "rubiks_cube"
 # name -> (object, Hydra overrides). Each variant scores only the metrics its comparison needs
@@ -39,13 +42,28 @@ COLUMNS = ["EPE", "delta_0.05", "delta_0.10", "CD_d_1e-3", "EMD_d", "PSNR", "SSI
 TRAILING = ["primitives (K init -> alive)", "fit s", "threads", "paper"]  # columns after the metrics
 
 
-def run_variant(name: str, data_dir: str, results: Path, work: Path) -> None:
+def stale_settings(name: str, record: dict, reference: dict | None) -> list[str]:
+    """The settings in which a variant's run differs from its reference (the main run), other than
+    the variant's own overrides: non-empty means the two were trained with different presets."""
+    if reference is None:
+        return []
+    own = {o.split("=", 1)[0].removeprefix("method.") for o in VARIANTS[name][1] if o.startswith("method.")}
+    return [d for d in config_differences(record, reference) if d.split("=", 1)[0] not in own]
+
+
+def run_variant(name: str, data_dir: str, results_root: Path, results: Path, work: Path) -> None:
     obj, overrides = VARIANTS[name]
-    if (results / name / "dprism" / obj / "metrics.json").is_file():
-        print(f"[ablations] {name}: reusing {results / name / 'dprism' / obj / 'metrics.json'}")
-        return
+    path = results / name / "dprism" / obj / "metrics.json"
+    if (record := _load(path)) is not None:
+        stale = stale_settings(name, record, _load(results_root / "dprism" / obj / "metrics.json"))
+        if not stale:
+            print(f"[ablations] {name}: reusing {path}")
+            return
+        # The harness refuses a checkpoint trained with another configuration, so start afresh.
+        print(f"[ablations] {name}: {path} was trained with {', '.join(stale)} (reference's in brackets); retraining")
+        shutil.rmtree(work / name, ignore_errors=True)
     cmd = [sys.executable, "-m", "dynprim_bench.evaluate", "method=dprism", f"object={obj}", f"data_dir={data_dir}",
-           f"results_dir={results / name}", f"work_dir={work / name}", *overrides]
+           f"results_dir={results / name}", f"work_dir={work / name}", "overwrite=true", *overrides]
     print("[ablations]", " ".join(cmd[1:]), flush=True)
     subprocess.run(cmd, check=True)
 
@@ -88,6 +106,12 @@ def table(results_root: Path, results: Path) -> str:
            "redundant primitives, 0.3 merges away real parts, 0.65-0.75 is its range)", "",
            head, _row("tau_o = 0.3", abl("merge_tau_0.3")), _row("tau_o = 0.7 (main run)", main(MERGE_OBJECT)),
            _row("tau_o = 1.0", abl("merge_tau_1.0")), ""]
+    stale = {name: diff for name in VARIANTS if (rec := abl(name)) is not None
+             and (diff := stale_settings(name, rec, main(VARIANTS[name][0])))}
+    if stale:
+        out += ["Not comparable with their main run: " + "; ".join(
+            f"{name} was trained with {', '.join(diff)} (main run's in brackets)" for name, diff in stale.items())
+            + ". Rerun `python -m method.ablations` to retrain them.", ""]
     return "\n".join(out)
 
 
@@ -106,7 +130,7 @@ def main() -> None:
     ablations = args.results / "ablations"
     if not args.table_only:
         for name in names:
-            run_variant(name, args.data_dir, ablations, args.work_dir)
+            run_variant(name, args.data_dir, args.results, ablations, args.work_dir)
     write_text(table(args.results, ablations), args.results / "ablations.md")
     print(f"[ablations] -> {args.results / 'ablations.md'}")
 

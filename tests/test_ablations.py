@@ -20,3 +20,33 @@ def test_ablation_table_puts_our_runs_beside_the_paper(tmp_path):
     assert "| 0.2 |" in deform_off and "| n/a |" in deform_off and "EPE 0.177" in deform_off
     assert "| w/o clone (`method.control.clone=false`) | not run" in text
     assert "| 12 | ? |" in deform_on  # fit seconds, then the thread count (unknown in this record)
+
+
+def _run(path, config):
+    path.mkdir(parents=True)
+    record = {"metrics": {"EPE": 0.1}, "seconds": {"fit": 1.0}, "method_info": {"n_primitives": 3, "config": config}}
+    (path / "metrics.json").write_text(json.dumps(record))
+
+
+def test_a_variant_is_reused_only_when_it_differs_from_its_main_run_by_its_own_setting(tmp_path, monkeypatch):
+    import method.ablations as ablations
+
+    calls = []
+    monkeypatch.setattr(ablations.subprocess, "run", lambda cmd, check: calls.append(cmd))
+    main_config = {"model": {"deform": True}, "train": {"main_iters": 6000}}
+    _run(tmp_path / "dprism" / "rubiks_cube", main_config)
+    _run(tmp_path / "ablations" / "deform_off" / "dprism" / "rubiks_cube",
+         {"model": {"deform": False}, "train": {"main_iters": 6000}})
+    ablations.run_variant("deform_off", "data", tmp_path, tmp_path / "ablations", tmp_path / "work")
+    assert calls == []  # differs only by method.model.deform: reused
+
+    _run(tmp_path / "ablations" / "merge_tau_0.3" / "dprism" / "rubiks_cube",
+         {"model": {"deform": True}, "train": {"main_iters": 4000}, "control": {"merge_tau": 0.3}})
+    (tmp_path / "work" / "merge_tau_0.3").mkdir(parents=True)
+    ablations.run_variant("merge_tau_0.3", "data", tmp_path, tmp_path / "ablations", tmp_path / "work")
+    assert len(calls) == 1 and "method.control.merge_tau=0.3" in calls[0] and "overwrite=true" in calls[0]
+    assert not (tmp_path / "work" / "merge_tau_0.3").exists()  # its old checkpoint would be refused
+    text = ablations.table(tmp_path, tmp_path / "ablations")
+    assert "merge_tau_0.3 was trained with control.merge_tau=0.3 (None), train.main_iters=4000 (6000)" not in text
+    assert "merge_tau_0.3 was trained with train.main_iters=4000 (6000)" in text
+    assert "deform_off was trained" not in text
