@@ -52,6 +52,20 @@ def with_new_defaults(config: dict) -> dict:
     return out
 
 
+def _flat(config: dict) -> dict:
+    out = {}
+    for section, value in config.items():
+        out.update({f"{section}.{k}": v for k, v in value.items()} if isinstance(value, dict) else {section: value})
+    return out
+
+
+def config_changes(written: dict, wanted: dict) -> list[str]:
+    """`section.key: written -> wanted` for each setting in which two configuration dicts differ."""
+    a, b = _flat(written), _flat(wanted)
+    return [f"{k}: {a.get(k, 'unset')} -> {b.get(k, 'unset')}" for k in sorted(a.keys() | b.keys())
+            if a.get(k, "unset") != b.get(k, "unset")]
+
+
 class Trainer:
     def __init__(self, cfg: DPrismConfig, data: TrainingData, run_dir: Path, controller=None, progress: bool = True):
         self.cfg, self.data, self.run_dir = cfg, data, Path(run_dir)
@@ -189,8 +203,10 @@ class Trainer:
         if ckpt.get("version", 1) != CHECKPOINT_VERSION:
             raise ValueError(f"{path}: checkpoint version {ckpt.get('version', 1)} (an older D-Prism); this code reads "
                              f"{CHECKPOINT_VERSION}: delete it or use another work_dir")
-        if with_new_defaults(ckpt["config"]) != self.cfg.to_dict():
-            raise ValueError(f"{path}: was written with another configuration; delete it or use another work_dir")
+        if (written := with_new_defaults(ckpt["config"])) != self.cfg.to_dict():
+            changes = "; ".join(config_changes(written, self.cfg.to_dict()))
+            raise ValueError(f"{path}: was written with another configuration ({changes}); to retrain, delete "
+                             f"{self.run_dir} or pass another work_dir= (overwrite=true replaces results, not runs)")
         load_resizable(self.model, ckpt["model"])
         self.iteration, self.history, self.seconds = ckpt["iteration"], ckpt["history"], ckpt["seconds"]
         self.rng.bit_generator.state = ckpt["rng"]

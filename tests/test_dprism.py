@@ -360,7 +360,7 @@ def test_a_checkpoint_of_another_version_or_configuration_is_refused_by_name(tin
     ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
     assert ckpt["version"] == CHECKPOINT_VERSION
     other = apply_overrides(cfg, {"train": {"main_iters": 2}})
-    with pytest.raises(ValueError, match="written with another configuration"):
+    with pytest.raises(ValueError, match=r"written with another configuration \(train.main_iters: 1 -> 2\); to retrain"):
         Trainer(other, data, tmp_path, progress=False).try_resume()
     # written before an option existed: read as that option's default, the code's behaviour then
     older = {**ckpt, "config": {**ckpt["config"], "train": {k: v for k, v in ckpt["config"]["train"].items() if k != "seed"}}}
