@@ -6,7 +6,8 @@
 One table per camera path compares a method (default `dprism`) with the `static` and `rigid`
 baselines on each object; one more gives the method's joint errors on the hemisphere. In a README,
 each table lives between `<!-- summary:<name> -->` and `<!-- /summary:<name> -->` (names:
-`hemisphere`, `orbit`, `articulation`); the text around the markers is left as it is.
+`hemisphere`, `orbit`, `articulation`); the text around the markers is left as it is. With
+`readme=`, results/shortfall.md also gets the objects where the method falls short, part by part.
 """
 from __future__ import annotations
 
@@ -124,6 +125,76 @@ def articulation_table(records: list[dict], regime: str = PAPER_REGIME, method: 
     return "\n".join(lines)
 
 
+STILL_EPE = 1e-6  # a part whose `static` EPE is below this does not move
+DRIFT_EPE = 0.02  # a still part the method moves by more than this on average drifts
+FOLLOWED_EPE = 0.05  # a moving part with an EPE at most this is followed
+PAPER_REGIME_DELTA = 0.9  # issue 21's per-object delta_0.10 bar on the paper's regime
+
+
+def part_readings(method_parts: dict, static_parts: dict) -> list[str]:
+    """Per part, `name method (static): reading`. A still part (static's EPE ~0) "drifts" when the
+    method's EPE is above DRIFT_EPE, else is "held"; a moving part is "followed" at an EPE of at
+    most FOLLOWED_EPE, "not followed" at 90% or more of static's, else "partly followed"."""
+    out = []
+    for part in sorted(method_parts):
+        ours, still = method_parts[part], static_parts.get(part)
+        if still is None:
+            continue
+        if still < STILL_EPE:
+            reading = "still part drifts" if ours > DRIFT_EPE else "still, held"
+        elif ours <= FOLLOWED_EPE:
+            reading = "followed"
+        else:
+            ratio = ours / still
+            reading = "not followed" if ratio >= 0.9 else f"partly followed ({ratio:.0%} of static's error)"
+        out.append(f"{part} {ours:.3f} ({still:.3f}): {reading}")
+    return out
+
+
+def shortfall_table(records: list[dict], regime: str, method: str = "dprism") -> str:
+    """Markdown: the objects on which the method falls short of issue 21's bars on `regime`
+    (delta_0.10 not above `static`'s, or under 0.9 on the paper's regime, or EPE not below both
+    `static` and `rigid`), with each GT
+    part's EPE beside `static`'s and what that says (part_readings)."""
+    rows = _by_key(records)
+    lines = ["| object | falls short on | per-part EPE, method (static): reading |", "|---|---|---|"]
+    for obj in OBJECTS:
+        ours, static, rigid = (rows.get((m, obj, regime)) for m in (method, *BASELINES))
+        if ours is None or static is None or rigid is None:
+            continue
+        m, s, r = ours["metrics"], static["metrics"], rigid["metrics"]
+        short, why = [], []
+        if m["delta_0.10"] <= s["delta_0.10"]:
+            why.append(f"<= static {s['delta_0.10']:.3f}")
+        if regime == PAPER_REGIME and m["delta_0.10"] < PAPER_REGIME_DELTA:
+            why.append(f"< {PAPER_REGIME_DELTA}")
+        if why:
+            short.append(f"delta_0.10 {m['delta_0.10']:.3f} ({', '.join(why)})")
+        if m["EPE"] >= min(s["EPE"], r["EPE"]):
+            short.append(f"EPE {m['EPE']:.3f} >= {'static' if s['EPE'] <= r['EPE'] else 'rigid'} "
+                         f"{min(s['EPE'], r['EPE']):.3f}")
+        if short:
+            parts = part_readings(ours.get("per_part_EPE") or {}, static.get("per_part_EPE") or {})
+            lines.append(f"| {obj} | {'; '.join(short)} | {'; '.join(parts) or '–'} |")
+    return "\n".join(lines) if len(lines) > 2 else "None: every object is above both bars."
+
+
+def shortfall_report(records: list[dict], method: str = "dprism") -> str:
+    """results/shortfall.md: shortfall_table for every camera path the method has results on."""
+    have = {r.get("camera_path", "orbit") for r in records if r["method"] == method}
+    out = [f"# Where {method} falls short", "",
+           "Written by `python -m dynprim_bench.summary readme=README.md` from the result files. An object is listed "
+           f"when its delta_0.10 is not above `static`'s (or under {PAPER_REGIME_DELTA} on the {PAPER_REGIME}) or its EPE "
+           "not below both `static`'s and `rigid`'s. A part's "
+           f"`static` EPE is what holding it still costs (0 for a part that does not move); a moving part is "
+           f"\"followed\" at a method EPE of at most {FOLLOWED_EPE}, \"not followed\" at 90% or more of `static`'s, "
+           f"and a still part \"drifts\" when the method moves it more than {DRIFT_EPE} on average.", ""]
+    for regime in REGIMES:
+        if regime in have:
+            out += [f"## {regime}", "", shortfall_table(records, regime, method), ""]
+    return "\n".join(out)
+
+
 def tables(results_dir: Path, method: str = "dprism", data_dir: Path | None = None) -> dict[str, str]:
     """{name: markdown table} for every camera path the method has results on, and `articulation`."""
     records, _ = load_records(results_dir, data_dir)
@@ -163,6 +234,9 @@ def main(argv=None) -> int:
             raise BenchmarkError(f"{readme}: no such file")
         write_text(replace_blocks(readme.read_text(), blocks, str(readme)), readme)
         print(f"{readme}: rewrote the {', '.join(blocks)} tables")
+        records, _ = load_records(Path(cfg.results_dir), Path(cfg.data_dir) if cfg.data_dir else None)
+        write_text(shortfall_report(records, cfg.method), Path(cfg.results_dir) / "shortfall.md")
+        print(f"{Path(cfg.results_dir) / 'shortfall.md'}: where {cfg.method} falls short")
         return 0
     except BenchmarkError as exc:
         print(f"error: {exc}", file=sys.stderr)

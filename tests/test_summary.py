@@ -69,6 +69,8 @@ def test_readme_blocks_are_replaced_and_the_text_around_them_kept(results, tmp_p
     assert text.endswith("<!-- /summary:articulation -->\nend\n") and "\nmiddle\n" in text
     assert main([f"results_dir={results}", f"readme={readme}"]) == 0
     assert readme.read_text() == text  # rewriting is idempotent
+    shortfall = (results / "shortfall.md").read_text()
+    assert "## hemisphere" in shortfall and "None: every object is above both bars." in shortfall
 
 
 def test_a_readme_without_a_block_is_named_and_left_untouched(results, tmp_path, capsys):
@@ -79,3 +81,31 @@ def test_a_readme_without_a_block_is_named_and_left_untouched(results, tmp_path,
     assert readme.read_text() == "<!-- summary:hemisphere -->\n<!-- /summary:hemisphere -->\n"
     with pytest.raises(BenchmarkError, match="x.md: no '<!-- summary:orbit"):
         replace_blocks("", {"orbit": "| a |"}, "x.md")
+
+
+def test_part_readings_name_drift_and_unfollowed_parts():
+    from dynprim_bench.summary import part_readings
+
+    ours = {"frame": 0.046, "leaf": 0.391, "lid": 0.272, "legs": 0.03, "seat": 0.0}
+    static = {"frame": 0.0, "leaf": 0.384, "lid": 0.595, "legs": 0.145, "seat": 0.0}
+    assert part_readings(ours, static) == [
+        "frame 0.046 (0.000): still part drifts",
+        "leaf 0.391 (0.384): not followed",  # 102% of holding it still
+        "legs 0.030 (0.145): followed",
+        "lid 0.272 (0.595): partly followed (46% of static's error)",
+        "seat 0.000 (0.000): still, held"]
+
+
+def test_shortfall_lists_only_objects_below_a_bar_with_the_reason(results):
+    from dynprim_bench.leaderboard import load_records
+    from dynprim_bench.summary import shortfall_table
+
+    records, _ = load_records(results, None)
+    assert shortfall_table(records, "hemisphere") == "None: every object is above both bars."  # 0.957 > 0.9, EPE below both
+    _record(results, "static", {"EPE": 0.1856, "delta_0.10": 0.4708}, regime="orbit", per_part_EPE={"frame": 0.0, "leaf": 0.282})
+    _record(results, "rigid", {"EPE": 0.1433, "delta_0.10": 0.436}, regime="orbit")
+    _record(results, "dprism", {"EPE": 0.1646, "delta_0.10": 0.4745}, regime="orbit", per_part_EPE={"frame": 0.019, "leaf": 0.24})
+    records, _ = load_records(results, None)
+    assert shortfall_table(records, "orbit").splitlines()[2] == (
+        "| door | EPE 0.165 >= rigid 0.143 | frame 0.019 (0.000): still, held; "
+        "leaf 0.240 (0.282): partly followed (85% of static's error) |")
