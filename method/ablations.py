@@ -20,6 +20,7 @@ from pathlib import Path
 
 from dynprim_bench.io import write_text
 from dynprim_bench.summary import config_differences
+from .control import operation_counts
 
 DEFORM_OBJECT, CLONE_OBJECT, MERGE_OBJECT = "rubiks_cube", "sunglasses", "rubiks_cube"
 # name -> (object, Hydra overrides). Each variant scores only the metrics its comparison needs
@@ -39,7 +40,7 @@ PAPER_DEFORM = {
 # Paper, Tab. "... Clone Operation" (D-NeRF jumpingjacks / mutant, PSNR).
 PAPER_CLONE = {"w/o clone": {"jumpingjacks": 25.87, "mutant": 24.67}, "w/ clone": {"jumpingjacks": 29.07, "mutant": 26.52}}
 COLUMNS = ["EPE", "delta_0.05", "delta_0.10", "CD_d_1e-3", "EMD_d", "PSNR", "SSIM"]
-TRAILING = ["primitives (K init -> alive)", "fit s", "threads", "paper"]  # columns after the metrics
+TRAILING = ["primitives (K init -> alive)", "cloned / merged away / pruned", "fit s", "threads", "paper"]  # after the metrics
 
 
 def stale_settings(name: str, record: dict, reference: dict | None) -> list[str]:
@@ -80,7 +81,21 @@ def _row(label: str, rec: dict | None, paper: dict | None = None) -> str:
     counts = f"{info.get('config', {}).get('model', {}).get('n_primitives', '?')} -> {info.get('n_primitives', '?')}"
     paper_cells = ", ".join(f"{k} {v}" for k, v in (paper or {}).items()) or "-"
     threads = (rec.get("threads") or {}).get("threads", "?")
-    return f"| {label} | " + " | ".join(cells) + f" | {counts} | {rec['seconds']['fit']:.0f} | {threads} | {paper_cells} |"
+    ops = _control_counts(info)
+    ops = " / ".join(str(ops[k]) for k in ("cloned", "merged_away", "pruned")) if ops else "?"
+    return (f"| {label} | " + " | ".join(cells)
+            + f" | {counts} | {ops} | {rec['seconds']['fit']:.0f} | {threads} | {paper_cells} |")
+
+
+def _control_counts(info: dict) -> dict | None:
+    """The record's adaptive-control counts; for a record written before it held them, counted
+    from its run folder's control_log.jsonl when that folder is on this machine."""
+    if "control" in info:
+        return info["control"]
+    log = Path(info.get("run_dir", "")) / "control_log.jsonl"
+    if not info.get("run_dir") or not log.is_file():
+        return None
+    return operation_counts([json.loads(line) for line in log.read_text().splitlines() if line.strip()])
 
 
 def table(results_root: Path, results: Path) -> str:

@@ -25,7 +25,7 @@ from dynprim_bench.errors import BenchmarkError
 from . import binding, export
 from .config import (ControlConfig, DPrismConfig, LossConfig, ModelConfig, TrainConfig, apply_overrides,
                      default_preset, preset)
-from .control import AdaptiveControl, NoControl
+from .control import AdaptiveControl, NoControl, operation_counts
 from .data import TrainingData
 from .primitives import inside_outside
 from .render import Camera
@@ -269,6 +269,7 @@ class DPrismMethod(Method):
         return self.render_at(c2w, intrinsics, width, height, time)
 
     def info(self) -> dict:
+        log = getattr(self.trainer.controller, "log", [])
         return {"preset": self.cfg.preset, "config": self.cfg.to_dict(), "train": self.train_info,
-                "n_primitives": int(self.alive.sum()), "render_scale": round(self.pixel_scale, 4),
-                "backend": self.trainer.backend, "run_dir": str(self.workdir)}
+                "n_primitives": int(self.alive.sum()), "control": operation_counts(log),
+                "render_scale": round(self.pixel_scale, 4), "backend": self.trainer.backend, "run_dir": str(self.workdir)}

@@ -28,6 +28,13 @@ class NoControl:
         return False
 
 
+def operation_counts(log: list[dict]) -> dict[str, int]:
+    """From a control log: primitives cloned, merged away (a group of n loses n - 1) and pruned."""
+    count = lambda op, size: sum(size(e["primitives"]) for e in log if e["op"] == op)  # noqa: E731
+    return {"cloned": count("clone", len), "merged_away": count("merge", lambda gs: sum(len(g) - 1 for g in gs)),
+            "pruned": count("prune", len)}
+
+
 def sample_inside(e, s, n: int, gen: torch.Generator | None) -> torch.Tensor:
     """n points inside each primitive, local coordinates [K, n, 3] (surface points scaled by u^(1/3):
     superquadrics are star-shaped about their centre). gen None: torch's global generator."""

@@ -19,7 +19,7 @@ def test_ablation_table_puts_our_runs_beside_the_paper(tmp_path):
     assert "| 0.05 |" in deform_on and "| 30 |" in deform_on and "10 -> 7" in deform_on and "EPE 0.063" in deform_on
     assert "| 0.2 |" in deform_off and "| n/a |" in deform_off and "EPE 0.177" in deform_off
     assert "| w/o clone (`method.control.clone=false`) | not run" in text
-    assert "| 12 | ? |" in deform_on  # fit seconds, then the thread count (unknown in this record)
+    assert "| ? | 12 | ? |" in deform_on  # control counts and thread count unknown in this record; fit seconds
 
 
 def _run(path, config):
@@ -50,3 +50,16 @@ def test_a_variant_is_reused_only_when_it_differs_from_its_main_run_by_its_own_s
     assert "merge_tau_0.3 was trained with control.merge_tau=0.3 (None), train.main_iters=4000 (6000)" not in text
     assert "merge_tau_0.3 was trained with train.main_iters=4000 (6000)" in text
     assert "deform_off was trained" not in text
+
+
+def test_control_counts_come_from_the_record_or_the_run_folders_log(tmp_path):
+    from method.ablations import _control_counts
+    from method.control import operation_counts
+
+    log = [{"op": "clone", "primitives": [3, 4]}, {"op": "merge", "primitives": [[0, 2, 5], [1, 7]]},
+           {"op": "prune", "primitives": [6]}, {"op": "clone", "primitives": [1]}]
+    assert operation_counts(log) == {"cloned": 3, "merged_away": 3, "pruned": 1}
+    (tmp_path / "control_log.jsonl").write_text("\n".join(json.dumps(e) for e in log) + "\n")
+    assert _control_counts({"run_dir": str(tmp_path)}) == {"cloned": 3, "merged_away": 3, "pruned": 1}
+    assert _control_counts({"control": {"cloned": 0, "merged_away": 0, "pruned": 0}, "run_dir": str(tmp_path)})["cloned"] == 0
+    assert _control_counts({"run_dir": str(tmp_path / "gone")}) is None
