@@ -20,24 +20,11 @@ from pathlib import Path
 import torch
 
 from method.config import ModelConfig
-from method.deformation import DeformNetwork
+from method.deformation import DeformNetwork, live_unit_masks
 
 
 def live_units(net: DeformNetwork, T: torch.Tensor, times: torch.Tensor) -> list[int]:
-    live = [torch.zeros(layer.out_features, dtype=torch.bool) for layer in net.layers]
-
-    def hook(i):
-        def record(_module, _inputs, out):
-            live[i] |= (out > 0).any(0)
-        return record
-
-    handles = [layer.register_forward_hook(hook(i)) for i, layer in enumerate(net.layers)]
-    with torch.no_grad():
-        for t in times:
-            net(T, t)
-    for h in handles:
-        h.remove()
-    return [int(m.sum()) for m in live]
+    return [int(m.sum()) for m in live_unit_masks(net, T, times)]
 
 
 def trace(sequence: Path, until: int, every: int, options: dict) -> None:
@@ -73,6 +60,8 @@ def main() -> None:
     if args.trace:
         trace(args.trace, args.until, args.every, json.loads(args.options))
     for run in args.runs:
+        if not (run / "checkpoint.pt").is_file():
+            raise SystemExit(f"{run}: no checkpoint.pt (a D-Prism run folder holds one)")
         ckpt = torch.load(run / "checkpoint.pt", weights_only=False, map_location="cpu")
         model_cfg = ModelConfig(**ckpt["config"]["model"])
         net = DeformNetwork(model_cfg.net_depth, model_cfg.net_width, model_cfg.k_pos, model_cfg.k_time)

@@ -43,3 +43,63 @@ class DeformNetwork(nn.Module):
             if i == self.skip:
                 h = torch.cat([x, h], -1)
         return self.d_T(h), self.d_R(h)
+
+
+def live_unit_masks(net: DeformNetwork, T: torch.Tensor, times: torch.Tensor) -> list[torch.Tensor]:
+    """Per hidden layer, which units are positive for at least one (primitive centre, time) input."""
+    live = [torch.zeros(layer.out_features, dtype=torch.bool, device=T.device) for layer in net.layers]
+
+    def hook(i):
+        def record(_module, _inputs, out):  # returns None: a forward hook's value would replace the output
+            live[i] |= (out > 0).any(0)
+        return record
+
+    handles = [layer.register_forward_hook(hook(i)) for i, layer in enumerate(net.layers)]
+    try:
+        with torch.no_grad():
+            for t in times:
+                net(T, t)
+    finally:
+        for h in handles:
+            h.remove()
+    return live
+
+
+def _consumers(net: DeformNetwork, i: int) -> list[tuple[nn.Linear, int]]:
+    """The linear layers that read hidden layer i, with the column where its units start."""
+    if i == len(net.layers) - 1:
+        return [(net.d_T, 0), (net.d_R, 0)]
+    in_ch = net.layers[0].in_features
+    return [(net.layers[i + 1], in_ch if i == net.skip else 0)]
+
+
+def recycle_dead_units(net: DeformNetwork, T: torch.Tensor, times: torch.Tensor,
+                       optimizer: torch.optim.Optimizer | None, generator: torch.Generator) -> int:
+    """ReDo (Sokar et al., ICML 2023, "The dormant neuron phenomenon"): every hidden unit that is
+    never positive on the probe inputs gets fresh incoming weights (nn.Linear's default
+    U(-1/sqrt(fan_in), 1/sqrt(fan_in))) and zero outgoing weights, so the network's output is
+    unchanged at the moment of the reset; Adam's moments of the touched entries are zeroed.
+    Returns the number of units recycled."""
+    dead = [~m for m in live_unit_masks(net, T, times)]
+    state = optimizer.state if optimizer is not None else {}
+
+    def clear(param: torch.Tensor, index) -> None:
+        for key in ("exp_avg", "exp_avg_sq"):
+            if key in state.get(param, {}):
+                state[param][key][index] = 0
+
+    with torch.no_grad():
+        for i, layer in enumerate(net.layers):
+            rows = dead[i].nonzero().flatten()
+            if rows.numel() == 0:
+                continue
+            bound = 1.0 / layer.in_features ** 0.5
+            fresh = torch.rand((rows.numel(), layer.in_features + 1), generator=generator) * 2 - 1
+            layer.weight[rows] = bound * fresh[:, :-1].to(layer.weight)
+            layer.bias[rows] = bound * fresh[:, -1].to(layer.bias)
+            clear(layer.weight, rows)
+            clear(layer.bias, rows)
+            for consumer, start in _consumers(net, i):
+                consumer.weight[:, start + rows] = 0
+                clear(consumer.weight, (slice(None), start + rows))
+    return int(sum(int(d.sum()) for d in dead))

@@ -17,6 +17,7 @@ from . import losses
 from .config import DPrismConfig
 from .control import NoControl, sample_inside
 from .data import TrainingData
+from .deformation import recycle_dead_units
 from .model import DPrism
 from .render import resolve_backend
 from .rotation import rotation_6d_to_matrix
@@ -83,6 +84,7 @@ class Trainer:
         self.optimizer = None
         self._last_centres = None  # rendered Gaussian centres whose gradient the clone rule reads
         self._box = torch.tensor(np.asarray(data.motion_range), dtype=torch.float32)
+        self.recycled = 0  # deformation-network units re-initialised (train.recycle_every)
 
     # ----- stages and optimiser -------------------------------------------------------------
     def stage(self, it: int | None = None) -> str:
@@ -182,7 +184,18 @@ class Trainer:
         if (self.stage() == "main" and t.control_every > 0 and done_main > 0 and done_main % t.control_every == 0
                 and self.iteration < t.warmup_iters + t.main_iters):
             self.controller.step(self.model, self.optimizer, self.iteration)  # edits the optimizer's state in place
+        if (self.stage() == "main" and t.recycle_every > 0 and self.model.cfg.deform and done_main % t.recycle_every == 0):
+            self.recycle()
         return {"iteration": self.iteration, "stage": self._stage, "total": float(total.detach()), **{k: float(v.detach()) for k, v in L.items()}}
+
+    def recycle(self) -> int:
+        """Re-initialise the deformation network's dead units (never positive for any primitive
+        centre over 50 times in [0, 1]); the network's output is unchanged at that moment."""
+        generator = torch.Generator().manual_seed(self.cfg.train.seed * 1_000_003 + self.iteration)
+        n = recycle_dead_units(self.model.deform, self.model.prims.T.detach(), torch.linspace(0, 1, 50),
+                               self.optimizer, generator)
+        self.recycled += n
+        return n
 
     # ----- loop, checkpoints ----------------------------------------------------------------
     def save_checkpoint(self) -> Path:
@@ -190,7 +203,7 @@ class Trainer:
         tmp = path.with_name(f".{CHECKPOINT}.tmp{os.getpid()}")
         torch.save({"version": CHECKPOINT_VERSION, "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict() if self.optimizer else None,
                     "stage": self._stage, "iteration": self.iteration, "rng": self.rng.bit_generator.state,
-                    "torch_rng": torch.get_rng_state(), "history": self.history, "seconds": self.seconds,
+                    "torch_rng": torch.get_rng_state(), "history": self.history, "seconds": self.seconds, "recycled": self.recycled,
                     "config": self.cfg.to_dict(), "controller": getattr(self.controller, "state", lambda: None)()}, tmp)
         os.replace(tmp, path)
         return path
@@ -209,6 +222,7 @@ class Trainer:
                              f"{self.run_dir} or pass another work_dir= (overwrite=true replaces results, not runs)")
         load_resizable(self.model, ckpt["model"])
         self.iteration, self.history, self.seconds = ckpt["iteration"], ckpt["history"], ckpt["seconds"]
+        self.recycled = ckpt.get("recycled", 0)
         self.rng.bit_generator.state = ckpt["rng"]
         torch.set_rng_state(ckpt["torch_rng"])
         if ckpt.get("controller") is not None and hasattr(self.controller, "load_state"):
@@ -236,4 +250,4 @@ class Trainer:
             bar.update()
         bar.close()
         return {"iterations": self.iteration, "seconds": round(self.seconds, 2), "resumed": resumed,
-                "seconds_per_iteration": round(self.seconds / max(self.iteration, 1), 4), "K_final": self.model.prims.n_primitives}
+                "seconds_per_iteration": round(self.seconds / max(self.iteration, 1), 4), "K_final": self.model.prims.n_primitives, "recycled_units": self.recycled}

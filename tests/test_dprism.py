@@ -11,7 +11,7 @@ from generators.camera_path import intrinsics, look_at
 from method import losses
 from method.config import apply_overrides, preset
 from method.data import TrainingData, crop_boxes
-from method.deformation import DeformNetwork
+from method.deformation import DeformNetwork, live_unit_masks, recycle_dead_units
 from method.gaussians import BoundGaussians, gaussian_frames
 from method.primitives import Primitives, icosphere, inside_outside, sphere_angles, superquadric_points, superquadric_volume
 from method.render import cpu_ext, front_facing
@@ -525,15 +525,58 @@ def test_the_network_sees_the_canonical_centres_without_gradient(tiny_door):
     torch.testing.assert_close(model.prims.T.grad, torch.ones_like(model.prims.T))  # T + dT: only directly
 
 
-def test_dead_units_diagnostic_counts_a_dead_last_layer():
-    import importlib.util
-    from pathlib import Path
-    spec = importlib.util.spec_from_file_location("dead_units", Path(__file__).parents[1] / "benchmarks" / "dprism_dead_units.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+def _dead_last_layer_net():
     torch.manual_seed(0)
     net = DeformNetwork(depth=4, width=8)
     with torch.no_grad():
         net.layers[-1].bias.fill_(-1e3)  # no unit of the last hidden layer is positive for any input
-    live = mod.live_units(net, torch.rand(5, 3), torch.linspace(0, 1, 4))
+        torch.nn.init.normal_(net.d_T.weight)
+        net.d_T.bias.fill_(0.3)
+    return net
+
+
+def test_dead_units_are_counted_per_layer():
+    live = [int(m.sum()) for m in live_unit_masks(_dead_last_layer_net(), torch.rand(5, 3), torch.linspace(0, 1, 4))]
     assert len(live) == 4 and live[-1] == 0 and all(0 < n <= 8 for n in live[:-1])
+
+
+def test_recycling_revives_dead_units_without_changing_the_output_and_clears_their_adam_moments():
+    net, T, times = _dead_last_layer_net(), torch.rand(5, 3), torch.linspace(0, 1, 4)
+    optimizer = torch.optim.Adam(net.parameters(), lr=1e-3)
+    out, _ = net(T, times[1])
+    out.sum().backward()
+    optimizer.step()  # Adam now holds moments for every parameter
+    live_before = live_unit_masks(net, T, times)
+    before = [net(T, t)[0].detach() for t in times]
+    n = recycle_dead_units(net, T, times, optimizer, torch.Generator().manual_seed(0))
+    assert n == sum(int((~m).sum()) for m in live_before) and n >= 8
+    for t, b in zip(times, before):
+        torch.testing.assert_close(net(T, t)[0], b)  # outgoing weights of the new units are zero
+    assert int(live_unit_masks(net, T, times)[-1].sum()) > 0
+    assert float(net.d_T.weight.detach().abs().sum()) == 0  # every last-layer unit was dead: all its outgoing weights reset
+    last = net.layers[-1]
+    assert float(optimizer.state[last.weight]["exp_avg"].abs().sum()) == 0
+    assert float(optimizer.state[net.d_T.weight]["exp_avg_sq"].abs().sum()) == 0
+    optimizer.zero_grad()
+    net(T, times[2])[0].sum().backward()
+    assert float(net.d_T.weight.grad.abs().sum()) > 0  # the output depends on the network again
+
+
+def test_recycling_is_seeded():
+    a, b = _dead_last_layer_net(), _dead_last_layer_net()
+    T, times = torch.rand(5, 3), torch.linspace(0, 1, 4)
+    recycle_dead_units(a, T, times, None, torch.Generator().manual_seed(3))
+    recycle_dead_units(b, T, times, None, torch.Generator().manual_seed(3))
+    for (name, x), (_, y) in zip(a.state_dict().items(), b.state_dict().items()):
+        torch.testing.assert_close(x, y, msg=name)
+
+
+def test_trainer_recycles_on_its_schedule_and_keeps_the_count_through_a_resume(tiny_door, tmp_path):
+    tr = _tiny_trainer(tiny_door, tmp_path / "run", (2, 6, 0), recycle_every=3)
+    with torch.no_grad():
+        tr.model.deform.layers[-1].bias.fill_(-1e3)
+    info = tr.run()
+    assert info["recycled_units"] >= 128  # the dead last layer at least, at iteration 5
+    resumed = _tiny_trainer(tiny_door, tmp_path / "run", (2, 6, 0), recycle_every=3)
+    resumed.try_resume()
+    assert resumed.recycled == info["recycled_units"]
