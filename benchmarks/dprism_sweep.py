@@ -53,6 +53,7 @@ def run_one(data: Path, sequence: str, options: dict, work: Path, with_mesh: boo
     row.update({f"EPE_{p}": v for p, v in res.extra.get("per_part_EPE", {}).items()})
     row.update({"nearest_bind_delta_0.10": nearest["delta_0.10"], "oracle_bind_delta_0.10": ceiling["delta_0.10"], "oracle_bind_EPE": ceiling["EPE"],
                 "fit_s": round(fit_s, 1), "train_s": method.train_info["seconds"], "K_final": int(method.alive.sum()),
+                "recycled_units": method.train_info.get("recycled_units", 0),
                 "threads": threads["threads"], "load_at_start": threads["load_average_1min_at_start"]})
     return row
 

@@ -76,7 +76,7 @@ class TrainConfig:
     lr_gaussian: float = 1e-3  # refinement-only Gaussian parameters (before the x0.01 below)
     refine_lr_scale: float = 0.01
     control_every: int = 2_000  # adaptive control period (the hook; see method/control.py)
-    recycle_every: int = 0  # > 0: every this many main iterations, re-initialise dead deformation-network units (ReDo; ours)
+    recycle_every: int = 0  # > 0: every this many main iterations, revive a deformation network whose last layer died (Trainer.recycle; ours)
     ckpt_every: int = 1_000
     log_every: int = 50
     background: float = 1.0  # white, as the evaluation composites

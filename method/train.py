@@ -17,7 +17,7 @@ from . import losses
 from .config import DPrismConfig
 from .control import NoControl, sample_inside
 from .data import TrainingData
-from .deformation import recycle_dead_units
+from .deformation import live_unit_masks, recycle_dead_units
 from .model import DPrism
 from .render import resolve_backend
 from .rotation import rotation_6d_to_matrix
@@ -189,11 +189,15 @@ class Trainer:
         return {"iteration": self.iteration, "stage": self._stage, "total": float(total.detach()), **{k: float(v.detach()) for k, v in L.items()}}
 
     def recycle(self) -> int:
-        """Re-initialise the deformation network's dead units (never positive for any primitive
-        centre over 50 times in [0, 1]); the network's output is unchanged at that moment."""
+        """When the deformation network's last hidden layer has no live unit (none positive for any
+        primitive centre over 50 times in [0, 1]), its offsets are one constant and no gradient
+        reaches it again: then every dead unit is re-initialised (the output is unchanged at that
+        moment). A network with a live last layer is left alone."""
+        net, T, times = self.model.deform, self.model.prims.T.detach(), torch.linspace(0, 1, 50)
+        if bool(live_unit_masks(net, T, times)[-1].any()):
+            return 0
         generator = torch.Generator().manual_seed(self.cfg.train.seed * 1_000_003 + self.iteration)
-        n = recycle_dead_units(self.model.deform, self.model.prims.T.detach(), torch.linspace(0, 1, 50),
-                               self.optimizer, generator)
+        n = recycle_dead_units(net, T, times, self.optimizer, generator)
         self.recycled += n
         return n
 

@@ -571,7 +571,7 @@ def test_recycling_is_seeded():
         torch.testing.assert_close(x, y, msg=name)
 
 
-def test_trainer_recycles_on_its_schedule_and_keeps_the_count_through_a_resume(tiny_door, tmp_path):
+def test_trainer_recycles_a_network_whose_last_layer_died_and_keeps_the_count_through_a_resume(tiny_door, tmp_path):
     tr = _tiny_trainer(tiny_door, tmp_path / "run", (2, 6, 0), recycle_every=3)
     with torch.no_grad():
         tr.model.deform.layers[-1].bias.fill_(-1e3)
@@ -580,3 +580,5 @@ def test_trainer_recycles_on_its_schedule_and_keeps_the_count_through_a_resume(t
     resumed = _tiny_trainer(tiny_door, tmp_path / "run", (2, 6, 0), recycle_every=3)
     resumed.try_resume()
     assert resumed.recycled == info["recycled_units"]
+    alive = _tiny_trainer(tiny_door, tmp_path / "alive", (2, 6, 0), recycle_every=3)
+    assert alive.run()["recycled_units"] == 0  # a network whose last layer lives is left alone
