@@ -15,13 +15,13 @@ import re
 import sys
 from pathlib import Path
 
-import pandas as pd
 from omegaconf import OmegaConf
 
 from .errors import BenchmarkError
 from .io import write_text
 from .leaderboard import PAPER_REGIME, check_one_dataset, load_records, paper_rows
 from .names import OBJECTS, REGIMES
+from .settings import flat_settings
 
 BASELINES = ("static", "rigid")
 
@@ -49,8 +49,7 @@ def _minutes(record: dict) -> str:
 
 def _settings(record: dict) -> dict:
     """The method's own configuration (method_info.config) as {"section.key": value}."""
-    config = (record.get("method_info") or {}).get("config") or {}
-    return pd.json_normalize(config, sep=".").iloc[0].to_dict() if config else {}
+    return flat_settings((record.get("method_info") or {}).get("config") or {})
 
 
 def _show(value) -> str:
@@ -195,9 +194,8 @@ def shortfall_report(records: list[dict], method: str = "dprism") -> str:
     return "\n".join(out)
 
 
-def tables(results_dir: Path, method: str = "dprism", data_dir: Path | None = None) -> dict[str, str]:
+def tables(records: list[dict], method: str = "dprism") -> dict[str, str]:
     """{name: markdown table} for every camera path the method has results on, and `articulation`."""
-    records, _ = load_records(results_dir, data_dir)
     check_one_dataset(records)
     have = {r.get("camera_path", "orbit") for r in records if r["method"] == method}
     out = {regime: comparison_table(records, regime, method) for regime in REGIMES if regime in have}
@@ -222,7 +220,8 @@ def main(argv=None) -> int:
     cfg = OmegaConf.merge(OmegaConf.create({"results_dir": "results", "method": "dprism", "readme": None, "data_dir": None}),
                           OmegaConf.from_dotlist(list(sys.argv[1:] if argv is None else argv)))
     try:
-        blocks = tables(Path(cfg.results_dir), cfg.method, Path(cfg.data_dir) if cfg.data_dir else None)
+        records, _ = load_records(Path(cfg.results_dir), Path(cfg.data_dir) if cfg.data_dir else None)
+        blocks = tables(records, cfg.method)
         if not blocks:
             raise BenchmarkError(f"{cfg.results_dir}: no results of method {cfg.method!r}")
         if cfg.readme is None:
@@ -234,7 +233,6 @@ def main(argv=None) -> int:
             raise BenchmarkError(f"{readme}: no such file")
         write_text(replace_blocks(readme.read_text(), blocks, str(readme)), readme)
         print(f"{readme}: rewrote the {', '.join(blocks)} tables")
-        records, _ = load_records(Path(cfg.results_dir), Path(cfg.data_dir) if cfg.data_dir else None)
         write_text(shortfall_report(records, cfg.method), Path(cfg.results_dir) / "shortfall.md")
         print(f"{Path(cfg.results_dir) / 'shortfall.md'}: where {cfg.method} falls short")
         return 0

@@ -73,14 +73,13 @@ def _consumers(net: DeformNetwork, i: int) -> list[tuple[nn.Linear, int]]:
     return [(net.layers[i + 1], in_ch if i == net.skip else 0)]
 
 
-def recycle_dead_units(net: DeformNetwork, T: torch.Tensor, times: torch.Tensor,
+def recycle_dead_units(net: DeformNetwork, dead: list[torch.Tensor],
                        optimizer: torch.optim.Optimizer | None, generator: torch.Generator) -> int:
-    """ReDo (Sokar et al., ICML 2023, "The dormant neuron phenomenon"): every hidden unit that is
-    never positive on the probe inputs gets fresh incoming weights (nn.Linear's default
+    """ReDo (Sokar et al., ICML 2023, "The dormant neuron phenomenon"): every hidden unit marked in
+    `dead` (per layer, e.g. the complement of live_unit_masks) gets fresh incoming weights (nn.Linear's default
     U(-1/sqrt(fan_in), 1/sqrt(fan_in))) and zero outgoing weights, so the network's output is
     unchanged at the moment of the reset; Adam's moments of the touched entries are zeroed.
     Returns the number of units recycled."""
-    dead = [~m for m in live_unit_masks(net, T, times)]
     state = optimizer.state if optimizer is not None else {}
 
     def clear(param: torch.Tensor, index) -> None:

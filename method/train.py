@@ -12,6 +12,7 @@ import torch
 from tqdm import tqdm
 
 from dynprim_bench.seeding import stage_rng
+from dynprim_bench.settings import flat_settings
 
 from . import losses
 from .config import DPrismConfig
@@ -53,16 +54,9 @@ def with_new_defaults(config: dict) -> dict:
     return out
 
 
-def _flat(config: dict) -> dict:
-    out = {}
-    for section, value in config.items():
-        out.update({f"{section}.{k}": v for k, v in value.items()} if isinstance(value, dict) else {section: value})
-    return out
-
-
 def config_changes(written: dict, wanted: dict) -> list[str]:
     """`section.key: written -> wanted` for each setting in which two configuration dicts differ."""
-    a, b = _flat(written), _flat(wanted)
+    a, b = flat_settings(written), flat_settings(wanted)
     return [f"{k}: {a.get(k, 'unset')} -> {b.get(k, 'unset')}" for k in sorted(a.keys() | b.keys())
             if a.get(k, "unset") != b.get(k, "unset")]
 
@@ -194,10 +188,11 @@ class Trainer:
         reaches it again: then every dead unit is re-initialised (the output is unchanged at that
         moment). A network with a live last layer is left alone."""
         net, T, times = self.model.deform, self.model.prims.T.detach(), torch.linspace(0, 1, 50)
-        if bool(live_unit_masks(net, T, times)[-1].any()):
+        live = live_unit_masks(net, T, times)
+        if bool(live[-1].any()):
             return 0
         generator = torch.Generator().manual_seed(self.cfg.train.seed * 1_000_003 + self.iteration)
-        n = recycle_dead_units(net, T, times, self.optimizer, generator)
+        n = recycle_dead_units(net, [~m for m in live], self.optimizer, generator)
         self.recycled += n
         return n
 

@@ -548,7 +548,7 @@ def test_recycling_revives_dead_units_without_changing_the_output_and_clears_the
     optimizer.step()  # Adam now holds moments for every parameter
     live_before = live_unit_masks(net, T, times)
     before = [net(T, t)[0].detach() for t in times]
-    n = recycle_dead_units(net, T, times, optimizer, torch.Generator().manual_seed(0))
+    n = recycle_dead_units(net, [~m for m in live_before], optimizer, torch.Generator().manual_seed(0))
     assert n == sum(int((~m).sum()) for m in live_before) and n >= 8
     for t, b in zip(times, before):
         torch.testing.assert_close(net(T, t)[0], b)  # outgoing weights of the new units are zero
@@ -565,8 +565,8 @@ def test_recycling_revives_dead_units_without_changing_the_output_and_clears_the
 def test_recycling_is_seeded():
     a, b = _dead_last_layer_net(), _dead_last_layer_net()
     T, times = torch.rand(5, 3), torch.linspace(0, 1, 4)
-    recycle_dead_units(a, T, times, None, torch.Generator().manual_seed(3))
-    recycle_dead_units(b, T, times, None, torch.Generator().manual_seed(3))
+    for net in (a, b):
+        recycle_dead_units(net, [~m for m in live_unit_masks(net, T, times)], None, torch.Generator().manual_seed(3))
     for (name, x), (_, y) in zip(a.state_dict().items(), b.state_dict().items()):
         torch.testing.assert_close(x, y, msg=name)
 

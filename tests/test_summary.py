@@ -29,8 +29,13 @@ def results(tmp_path):
     return out
 
 
+def _tables(results):
+    from dynprim_bench.leaderboard import load_records
+    return tables(load_records(results, None)[0])
+
+
 def test_tables_give_the_baselines_the_method_and_the_papers_delta(results):
-    out = tables(results)
+    out = _tables(results)
     assert set(out) == {"hemisphere", "articulation"}  # no orbit record, no orbit table
     row = out["hemisphere"].splitlines()[2]
     # train 367.4 s = 6.1 min; + scoring 143.7 s = 8.5 min; the paper's D-Prism door delta_0.10 is 0.990
@@ -41,7 +46,7 @@ def test_tables_give_the_baselines_the_method_and_the_papers_delta(results):
 
 def test_orbit_rows_have_no_paper_column_and_missing_values_are_dashes(results):
     _record(results, "dprism", {"EPE": 0.124, "delta_0.10": 0.5556}, regime="orbit")
-    lines = tables(results)["orbit"].splitlines()
+    lines = _tables(results)["orbit"].splitlines()
     assert lines[2] == "| door | 73.0 / 1779 | – / – / **0.124** | – | – / – / **0.556** | – / – | – / – | – | – |"
     assert len(lines) == 3  # both runs' configurations agree (neither has one): no note
 
@@ -53,7 +58,7 @@ def test_an_orbit_run_trained_otherwise_than_the_hemisphere_run_is_named(results
     hemi.write_text(json.dumps(record))
     _record(results, "dprism", {"EPE": 0.124}, regime="orbit",
             method_info={"config": {"train": {"main_iters": 4000, "lr_opacity_scale": 0.1}, "model": {"n_gs": 120}}})
-    assert tables(results)["orbit"].splitlines()[-1] == (
+    assert _tables(results)["orbit"].splitlines()[-1] == (
         "Trained with another configuration than the hemisphere run (that run's value in brackets): "
         "door: train.lr_opacity_scale=0.1 (0.06667), train.main_iters=4000 (6000).")
 
