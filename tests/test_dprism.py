@@ -582,3 +582,27 @@ def test_trainer_recycles_a_network_whose_last_layer_died_and_keeps_the_count_th
     assert resumed.recycled == info["recycled_units"]
     alive = _tiny_trainer(tiny_door, tmp_path / "alive", (2, 6, 0), recycle_every=3)
     assert alive.run()["recycled_units"] == 0  # a network whose last layer lives is left alone
+
+
+def test_training_view_script_writes_training_image_beside_render(tiny_door, tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    import imageio.v3 as iio
+
+    from dynprim_bench.sequence import load_sequence
+    from method.adapter import DPrismMethod
+
+    options = {"model": {"n_gs": 30, "n_primitives": 4}, "control": {"enabled": False},
+               "train": {"resolution": 32, "warmup_iters": 2, "main_iters": 3, "refine_iters": 0}}
+    DPrismMethod(progress=False, **options).make_trainer(load_sequence(tiny_door), tmp_path / "run").run()
+    script = [sys.executable, "benchmarks/dprism_train_views.py", "--data", str(tiny_door), "--options", json.dumps(options)]
+    done = subprocess.run([*script, "--run", str(tmp_path / "run"), "--times", "0,1", "--zoom", "2", "--out", str(tmp_path / "v.png")],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert "training-view PSNR" in done.stdout and "nan" not in done.stdout
+    assert iio.imread(tmp_path / "v.png").shape == (2 * 32 * 2, 2 * 32 * 2, 3)  # 2 frames x (image | render), zoom 2
+    missing = subprocess.run([*script, "--run", str(tmp_path / "none")], capture_output=True, text=True)
+    assert missing.returncode != 0 and "no checkpoint.pt" in missing.stderr
+    assert not (tmp_path / "none").exists()  # nothing written for a missing run
