@@ -1,0 +1,90 @@
+"""Is the true motion a minimum of a trained D-Prism model's image loss? A diagnostic that reads GT.
+
+Each primitive whose Gaussians lie (at t = 0, by nearest GT vertex) for more than --share on one
+moving part is moved by that part's GT motion from t = 0, the others keep their learned motion.
+L_gs + L_mask on every --every-th training frame, as trained and so moved, are printed per fifth
+of the sequence with the part's GT turn there. Where "moved" is higher, gradient descent from the
+trained state has no reason to go to the true motion.
+
+    python benchmarks/dprism_gt_motion_loss.py --data data/rubiks_cube --run runs/dprism/rubiks_cube
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--data", type=Path, required=True)
+    p.add_argument("--run", type=Path, required=True, help="a run folder with checkpoint.pt")
+    p.add_argument("--options", default="{}", help="the run's D-Prism options, JSON (its preset and sizes)")
+    p.add_argument("--share", type=float, default=0.9)
+    p.add_argument("--every", type=int, default=4)
+    args = p.parse_args()
+    if not (args.run / "checkpoint.pt").is_file():
+        raise SystemExit(f"{args.run}: no checkpoint.pt")
+
+    from scipy.spatial import cKDTree
+
+    from dynprim_bench.sequence import load_sequence
+    from method import losses
+    from method.adapter import DPrismMethod
+    from method.model import Posed
+    from method.rotation import matrix_to_rotation_6d, rotation_6d_to_matrix
+    from method.train import load_resizable
+
+    seq = load_sequence(args.data)
+    if seq.part_poses is None:
+        raise SystemExit(f"{args.data}: no gt/parts.npz (part poses)")
+    trainer = DPrismMethod(progress=False, **json.loads(args.options)).make_trainer(seq, args.run)
+    load_resizable(trainer.model, torch.load(args.run / "checkpoint.pt", weights_only=False)["model"])
+    model, data = trainer.model.eval(), trainer.data
+    rel = seq.part_poses @ np.linalg.inv(seq.part_poses[0])[None]  # [T, P, 4, 4] each part's motion from t = 0
+    with torch.no_grad():
+        posed = model.pose(float(seq.times[0]))
+        centres = model.gaussians.centres(posed.vertices, model.prims.faces).numpy()
+    part = seq.part_labels[cKDTree(seq.gt_vertices[0]).query(centres)[1]]
+    prim = model.gaussians.primitive.numpy()
+    moving = [q for q in range(seq.n_parts) if np.abs(rel[:, q] - np.eye(4)).max() > 1e-6]
+    carrier = np.full(model.prims.n_primitives, -1)
+    for k in range(model.prims.n_primitives):
+        shares = np.bincount(part[prim == k], minlength=seq.n_parts) / max((prim == k).sum(), 1)
+        if shares.max() > args.share and int(shares.argmax()) in moving:
+            carrier[k] = int(shares.argmax())
+    for q in moving:
+        print(f"{seq.part_names[q]}: carried by primitives {np.nonzero(carrier == q)[0].tolist()}")
+    rows = []
+    with torch.no_grad():
+        for i in range(0, len(data.times), args.every):
+            t = float(data.times[i])
+            ti = seq.time_index(t)
+            learned = model.pose(t)
+            T, R = learned.T.clone(), rotation_6d_to_matrix(learned.rot6d).clone()
+            for q in moving:
+                sel = torch.tensor(carrier == q)
+                M = torch.tensor(rel[ti, q], dtype=torch.float32)
+                T0, R0 = posed.T[sel], rotation_6d_to_matrix(posed.rot6d[sel])
+                T[sel], R[sel] = T0 @ M[:3, :3].T + M[:3, 3], M[:3, :3] @ R0
+            r6 = matrix_to_rotation_6d(R)
+            moved = Posed(T, r6, learned.dT, learned.dR, model.prims.world_vertices(T, r6))
+            loss = []
+            for state in (learned, moved):
+                out = model.render(data.cameras[i], t, trainer.bg, backend=trainer.backend, posed=state)
+                loss.append(float(losses.loss_gs(out["rgb"], data.images[i]) + losses.loss_mask(out["mask"], data.masks[i])))
+            turn = max(np.degrees(np.arccos(np.clip((np.trace(rel[ti, q, :3, :3]) - 1) / 2, -1, 1))) for q in moving) if moving else 0.0
+            rows.append((t, turn, *loss))
+    rows = np.array(rows)
+    print("t range | largest GT turn (deg) | L_gs + L_mask as trained | moving parts by GT motion")
+    for lo in np.arange(0, 1, 0.2):
+        s = (rows[:, 0] >= lo) & (rows[:, 0] < lo + 0.2 + 1e-9 * (lo >= 0.8))
+        print(f"[{lo:.1f}, {lo + 0.2:.1f}) | {rows[s, 1].min():.0f}-{rows[s, 1].max():.0f} | {rows[s, 2].mean():.4f} | {rows[s, 3].mean():.4f}")
+    print(f"all | | {rows[:, 2].mean():.4f} | {rows[:, 3].mean():.4f}")
+
+
+if __name__ == "__main__":
+    main()
