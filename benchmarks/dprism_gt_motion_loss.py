@@ -64,13 +64,12 @@ def main() -> None:
             t = float(data.times[i])
             ti = seq.time_index(t)
             learned = model.pose(t)
-            T, R = learned.T.clone(), rotation_6d_to_matrix(learned.rot6d).clone()
+            T, r6 = learned.T.clone(), learned.rot6d.clone()
             for q in moving:
                 sel = torch.tensor(carrier == q)
                 M = torch.tensor(rel[ti, q], dtype=torch.float32)
                 T0, R0 = posed.T[sel], rotation_6d_to_matrix(posed.rot6d[sel])
-                T[sel], R[sel] = T0 @ M[:3, :3].T + M[:3, 3], M[:3, :3] @ R0
-            r6 = matrix_to_rotation_6d(R)
+                T[sel], r6[sel] = T0 @ M[:3, :3].T + M[:3, 3], matrix_to_rotation_6d(M[:3, :3] @ R0)
             moved = Posed(T, r6, learned.dT, learned.dR, model.prims.world_vertices(T, r6))
             loss = []
             for state in (learned, moved):
@@ -83,7 +82,7 @@ def main() -> None:
     for lo in np.arange(0, 1, 0.2):
         s = (rows[:, 0] >= lo) & (rows[:, 0] < lo + 0.2 + 1e-9 * (lo >= 0.8))
         print(f"[{lo:.1f}, {lo + 0.2:.1f}) | {rows[s, 1].min():.0f}-{rows[s, 1].max():.0f} | {rows[s, 2].mean():.4f} | {rows[s, 3].mean():.4f}")
-    print(f"all | | {rows[:, 2].mean():.4f} | {rows[:, 3].mean():.4f}")
+    print(f"all | - | {rows[:, 2].mean():.4f} | {rows[:, 3].mean():.4f}")
 
 
 if __name__ == "__main__":

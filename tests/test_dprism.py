@@ -606,3 +606,26 @@ def test_training_view_script_writes_training_image_beside_render(tiny_door, tmp
     missing = subprocess.run([*script, "--run", str(tmp_path / "none")], capture_output=True, text=True)
     assert missing.returncode != 0 and "no checkpoint.pt" in missing.stderr
     assert not (tmp_path / "none").exists()  # nothing written for a missing run
+
+
+def test_gt_motion_loss_script_equals_the_trained_loss_when_no_primitive_carries_a_part(tiny_door, tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    from dynprim_bench.sequence import load_sequence
+    from method.adapter import DPrismMethod
+
+    options = {"model": {"n_gs": 30, "n_primitives": 4}, "control": {"enabled": False},
+               "train": {"resolution": 32, "warmup_iters": 2, "main_iters": 3, "refine_iters": 0}}
+    DPrismMethod(progress=False, **options).make_trainer(load_sequence(tiny_door), tmp_path / "run").run()
+    script = [sys.executable, "benchmarks/dprism_gt_motion_loss.py", "--data", str(tiny_door), "--run", str(tmp_path / "run"),
+              "--options", json.dumps(options), "--every", "1"]
+    columns = lambda out: [line.split(" | ")[2:] for line in out.splitlines() if line.startswith(("[", "all"))]  # noqa: E731
+    none = subprocess.run([*script, "--share", "1.01"], capture_output=True, text=True)  # a share no primitive exceeds
+    assert none.returncode == 0, none.stderr
+    rows = columns(none.stdout)
+    assert len(rows) == 6 and all(a == b for a, b in rows)  # nothing moved: the two losses are the same
+    some = subprocess.run([*script, "--share", "0.0"], capture_output=True, text=True)  # every primitive on a moving part carries it
+    assert some.returncode == 0, some.stderr
+    assert any(a != b for a, b in columns(some.stdout))
