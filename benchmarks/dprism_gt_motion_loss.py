@@ -1,10 +1,12 @@
 """Is the true motion a minimum of a trained D-Prism model's image loss? A diagnostic that reads GT.
 
-Each primitive whose Gaussians lie (at t = 0, by nearest GT vertex) for more than --share on one
+Each primitive whose Gaussians lie (at t = 0, by the nearest point of the GT surface) for more than --share on one
 moving part is moved by that part's GT motion from t = 0, the others keep their learned motion.
-L_gs + L_mask on every --every-th training frame, as trained and so moved, are printed per fifth
-of the sequence with the part's GT turn there. Where "moved" is higher, gradient descent from the
-trained state has no reason to go to the true motion.
+L_gs + L_mask on every --every-th training frame is printed per fifth of the sequence, with the
+part's GT turn there, for three states: as trained, the carriers so moved, and the carriers held
+at their t = 0 pose. Even a well-tracked run scores "moved" above "as trained" (its primitives'
+learned motions fit their imperfect shapes); the telling comparison is "moved" against "held":
+where holding still costs less than the true motion, the image loss favours the static state.
 
     python benchmarks/dprism_gt_motion_loss.py --data data/rubiks_cube --run runs/dprism/rubiks_cube
 """
@@ -29,6 +31,7 @@ def main() -> None:
     if not (args.run / "checkpoint.pt").is_file():
         raise SystemExit(f"{args.run}: no checkpoint.pt")
 
+    import trimesh
     from scipy.spatial import cKDTree
 
     from dynprim_bench.sequence import load_sequence
@@ -48,7 +51,9 @@ def main() -> None:
     with torch.no_grad():
         posed = model.pose(float(seq.times[0]))
         centres = model.gaussians.centres(posed.vertices, model.prims.faces).numpy()
-    part = seq.part_labels[cKDTree(seq.gt_vertices[0]).query(centres)[1]]
+    # nearest point of the GT surface, not the nearest vertex: parts meshed more finely would win
+    samples, faces = trimesh.sample.sample_surface(seq.gt_mesh0, 200_000, seed=0)
+    part = seq.part_labels[seq.gt_faces[faces, 0]][cKDTree(samples).query(centres)[1]]
     prim = model.gaussians.primitive.numpy()
     moving = [q for q in range(seq.n_parts) if np.abs(rel[:, q] - np.eye(4)).max() > 1e-6]
     carrier = np.full(model.prims.n_primitives, -1)
@@ -65,24 +70,28 @@ def main() -> None:
             ti = seq.time_index(t)
             learned = model.pose(t)
             T, r6 = learned.T.clone(), learned.rot6d.clone()
+            T_held, r6_held = learned.T.clone(), learned.rot6d.clone()
             for q in moving:
                 sel = torch.tensor(carrier == q)
                 M = torch.tensor(rel[ti, q], dtype=torch.float32)
                 T0, R0 = posed.T[sel], rotation_6d_to_matrix(posed.rot6d[sel])
                 T[sel], r6[sel] = T0 @ M[:3, :3].T + M[:3, 3], matrix_to_rotation_6d(M[:3, :3] @ R0)
+                T_held[sel], r6_held[sel] = posed.T[sel], posed.rot6d[sel]
             moved = Posed(T, r6, learned.dT, learned.dR, model.prims.world_vertices(T, r6))
+            held = Posed(T_held, r6_held, learned.dT, learned.dR, model.prims.world_vertices(T_held, r6_held))
             loss = []
-            for state in (learned, moved):
+            for state in (learned, moved, held):
                 out = model.render(data.cameras[i], t, trainer.bg, backend=trainer.backend, posed=state)
                 loss.append(float(losses.loss_gs(out["rgb"], data.images[i]) + losses.loss_mask(out["mask"], data.masks[i])))
             turn = max(np.degrees(np.arccos(np.clip((np.trace(rel[ti, q, :3, :3]) - 1) / 2, -1, 1))) for q in moving) if moving else 0.0
             rows.append((t, turn, *loss))
     rows = np.array(rows)
-    print("t range | largest GT turn (deg) | L_gs + L_mask as trained | moving parts by GT motion")
+    print("t range | largest GT turn (deg) | L_gs + L_mask as trained | carriers moved by GT motion | carriers held at t = 0")
     for lo in np.arange(0, 1, 0.2):
         s = (rows[:, 0] >= lo) & (rows[:, 0] < lo + 0.2 + 1e-9 * (lo >= 0.8))
-        print(f"[{lo:.1f}, {lo + 0.2:.1f}) | {rows[s, 1].min():.0f}-{rows[s, 1].max():.0f} | {rows[s, 2].mean():.4f} | {rows[s, 3].mean():.4f}")
-    print(f"all | - | {rows[:, 2].mean():.4f} | {rows[:, 3].mean():.4f}")
+        print(f"[{lo:.1f}, {lo + 0.2:.1f}) | {rows[s, 1].min():.0f}-{rows[s, 1].max():.0f} | "
+              + " | ".join(f"{rows[s, c].mean():.4f}" for c in (2, 3, 4)))
+    print("all | - | " + " | ".join(f"{rows[:, c].mean():.4f}" for c in (2, 3, 4)))
 
 
 if __name__ == "__main__":

@@ -625,7 +625,7 @@ def test_gt_motion_loss_script_equals_the_trained_loss_when_no_primitive_carries
     none = subprocess.run([*script, "--share", "1.01"], capture_output=True, text=True)  # a share no primitive exceeds
     assert none.returncode == 0, none.stderr
     rows = columns(none.stdout)
-    assert len(rows) == 6 and all(a == b for a, b in rows)  # nothing moved: the two losses are the same
+    assert len(rows) == 6 and all(len(r) == 3 and len(set(r)) == 1 for r in rows)  # nothing moved or held: one loss
     some = subprocess.run([*script, "--share", "0.0"], capture_output=True, text=True)  # every primitive on a moving part carries it
     assert some.returncode == 0, some.stderr
-    assert any(a != b for a, b in columns(some.stdout))
+    assert any(trained != moved for trained, moved, _ in columns(some.stdout))
