@@ -24,7 +24,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--data", type=Path, required=True)
     p.add_argument("--run", type=Path, required=True, help="a run folder with checkpoint.pt")
-    p.add_argument("--options", default="{}", help="the run's D-Prism options, JSON (its preset and sizes)")
+    p.add_argument("--options", default="{}", help="the run's own D-Prism options, JSON (the checkpoint is refused otherwise)")
     p.add_argument("--share", type=float, default=0.9)
     p.add_argument("--every", type=int, default=4)
     args = p.parse_args()
@@ -39,13 +39,13 @@ def main() -> None:
     from method.adapter import DPrismMethod
     from method.model import Posed
     from method.rotation import matrix_to_rotation_6d, rotation_6d_to_matrix
-    from method.train import load_resizable
 
     seq = load_sequence(args.data)
     if seq.part_poses is None:
         raise SystemExit(f"{args.data}: no gt/parts.npz (part poses)")
     trainer = DPrismMethod(progress=False, **json.loads(args.options)).make_trainer(seq, args.run)
-    load_resizable(trainer.model, torch.load(args.run / "checkpoint.pt", weights_only=False)["model"])
+    trainer.try_resume()
+    weights = trainer.cfg.loss
     model, data = trainer.model.eval(), trainer.data
     rel = seq.part_poses @ np.linalg.inv(seq.part_poses[0])[None]  # [T, P, 4, 4] each part's motion from t = 0
     with torch.no_grad():
@@ -82,14 +82,16 @@ def main() -> None:
             loss = []
             for state in (learned, moved, held):
                 out = model.render(data.cameras[i], t, trainer.bg, backend=trainer.backend, posed=state)
-                loss.append(float(losses.loss_gs(out["rgb"], data.images[i]) + losses.loss_mask(out["mask"], data.masks[i])))
+                loss.append(float(losses.loss_gs(out["rgb"], data.images[i], weights.ssim)
+                                  + weights.mask * losses.loss_mask(out["mask"], data.masks[i])))
             turn = max(np.degrees(np.arccos(np.clip((np.trace(rel[ti, q, :3, :3]) - 1) / 2, -1, 1))) for q in moving) if moving else 0.0
             rows.append((t, turn, *loss))
     rows = np.array(rows)
     print("t range | largest GT turn (deg) | L_gs + L_mask as trained | carriers moved by GT motion | carriers held at t = 0")
-    for lo in np.arange(0, 1, 0.2):
-        s = (rows[:, 0] >= lo) & (rows[:, 0] < lo + 0.2 + 1e-9 * (lo >= 0.8))
-        print(f"[{lo:.1f}, {lo + 0.2:.1f}) | {rows[s, 1].min():.0f}-{rows[s, 1].max():.0f} | "
+    fifth = np.minimum((rows[:, 0] * 5).astype(int), 4)  # t = 1 joins the last fifth
+    for b in np.unique(fifth):
+        s = fifth == b
+        print(f"[{b / 5:.1f}, {(b + 1) / 5:.1f}) | {rows[s, 1].min():.0f}-{rows[s, 1].max():.0f} | "
               + " | ".join(f"{rows[s, c].mean():.4f}" for c in (2, 3, 4)))
     print("all | - | " + " | ".join(f"{rows[:, c].mean():.4f}" for c in (2, 3, 4)))
 

@@ -28,6 +28,7 @@ def main() -> None:
     p.add_argument("--zoom", type=int, default=3, help="pixel repeat in the PNG")
     args = p.parse_args()
 
+    from dynprim_bench.metrics.image import psnr as image_psnr
     from dynprim_bench.sequence import load_sequence
     from method.adapter import DPrismMethod
 
@@ -42,8 +43,7 @@ def main() -> None:
         for i, t in enumerate(data.times):
             out = model.render(data.cameras[i], float(t), trainer.bg, backend=trainer.backend, with_mask=False)
             renders.append(out["rgb"].clamp(0, 1).numpy())
-    mse = np.array([np.mean((r - data.images[i].numpy()) ** 2) for i, r in enumerate(renders)])
-    psnr = -10 * np.log10(np.maximum(mse, 1e-10))
+    psnr = np.array([image_psnr(r, data.images[i].numpy()) for i, r in enumerate(renders)])
     print(f"{args.run}: iteration {trainer.iteration}, {model.prims.n_primitives} primitives, "
           f"opacity {model.prims.opacity.min():.2f}-{model.prims.opacity.max():.2f}, "
           f"training-view PSNR {psnr.mean():.2f} dB (min {psnr.min():.2f}) over {len(psnr)} frames")

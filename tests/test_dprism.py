@@ -584,21 +584,31 @@ def test_trainer_recycles_a_network_whose_last_layer_died_and_keeps_the_count_th
     assert alive.run()["recycled_units"] == 0  # a network whose last layer lives is left alone
 
 
-def test_training_view_script_writes_training_image_beside_render(tiny_door, tmp_path):
+
+TINY_RUN_OPTIONS = {"model": {"n_gs": 30, "n_primitives": 4}, "control": {"enabled": False},
+                    "train": {"resolution": 32, "warmup_iters": 2, "main_iters": 3, "refine_iters": 0}}
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tiny_door, tmp_path_factory):
+    """A finished 5-iteration D-Prism run of the tiny door, for the benchmarks/ diagnostics."""
+    from dynprim_bench.sequence import load_sequence
+    from method.adapter import DPrismMethod
+
+    run = tmp_path_factory.mktemp("tiny_run")
+    DPrismMethod(progress=False, **TINY_RUN_OPTIONS).make_trainer(load_sequence(tiny_door), run).run()
+    return run
+
+
+def test_training_view_script_writes_training_image_beside_render(tiny_door, tiny_run, tmp_path):
     import json
     import subprocess
     import sys
 
     import imageio.v3 as iio
 
-    from dynprim_bench.sequence import load_sequence
-    from method.adapter import DPrismMethod
-
-    options = {"model": {"n_gs": 30, "n_primitives": 4}, "control": {"enabled": False},
-               "train": {"resolution": 32, "warmup_iters": 2, "main_iters": 3, "refine_iters": 0}}
-    DPrismMethod(progress=False, **options).make_trainer(load_sequence(tiny_door), tmp_path / "run").run()
-    script = [sys.executable, "benchmarks/dprism_train_views.py", "--data", str(tiny_door), "--options", json.dumps(options)]
-    done = subprocess.run([*script, "--run", str(tmp_path / "run"), "--times", "0,1", "--zoom", "2", "--out", str(tmp_path / "v.png")],
+    script = [sys.executable, "benchmarks/dprism_train_views.py", "--data", str(tiny_door), "--options", json.dumps(TINY_RUN_OPTIONS)]
+    done = subprocess.run([*script, "--run", str(tiny_run), "--times", "0,1", "--zoom", "2", "--out", str(tmp_path / "v.png")],
                           capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert "training-view PSNR" in done.stdout and "nan" not in done.stdout
@@ -608,19 +618,13 @@ def test_training_view_script_writes_training_image_beside_render(tiny_door, tmp
     assert not (tmp_path / "none").exists()  # nothing written for a missing run
 
 
-def test_gt_motion_loss_script_equals_the_trained_loss_when_no_primitive_carries_a_part(tiny_door, tmp_path):
+def test_gt_motion_loss_script_equals_the_trained_loss_when_no_primitive_carries_a_part(tiny_door, tiny_run):
     import json
     import subprocess
     import sys
 
-    from dynprim_bench.sequence import load_sequence
-    from method.adapter import DPrismMethod
-
-    options = {"model": {"n_gs": 30, "n_primitives": 4}, "control": {"enabled": False},
-               "train": {"resolution": 32, "warmup_iters": 2, "main_iters": 3, "refine_iters": 0}}
-    DPrismMethod(progress=False, **options).make_trainer(load_sequence(tiny_door), tmp_path / "run").run()
-    script = [sys.executable, "benchmarks/dprism_gt_motion_loss.py", "--data", str(tiny_door), "--run", str(tmp_path / "run"),
-              "--options", json.dumps(options), "--every", "1"]
+    script = [sys.executable, "benchmarks/dprism_gt_motion_loss.py", "--data", str(tiny_door), "--run", str(tiny_run),
+              "--options", json.dumps(TINY_RUN_OPTIONS), "--every", "1"]
     columns = lambda out: [line.split(" | ")[2:] for line in out.splitlines() if line.startswith(("[", "all"))]  # noqa: E731
     none = subprocess.run([*script, "--share", "1.01"], capture_output=True, text=True)  # a share no primitive exceeds
     assert none.returncode == 0, none.stderr
