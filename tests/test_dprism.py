@@ -584,7 +584,6 @@ def test_trainer_recycles_a_network_whose_last_layer_died_and_keeps_the_count_th
     assert alive.run()["recycled_units"] == 0  # a network whose last layer lives is left alone
 
 
-
 TINY_RUN_OPTIONS = {"model": {"n_gs": 30, "n_primitives": 4}, "control": {"enabled": False},
                     "train": {"resolution": 32, "warmup_iters": 2, "main_iters": 3, "refine_iters": 0}}
 
