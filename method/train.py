@@ -21,7 +21,8 @@ from .data import TrainingData
 from .deformation import live_unit_masks, recycle_dead_units
 from .model import DPrism
 from .render import resolve_backend
-from .rotation import rotation_6d_to_matrix
+from .rotation import matrix_to_rotation_6d, rotation_6d_to_matrix
+from .track import fit_network, track_poses
 
 CHECKPOINT = "checkpoint.pt"
 # 2: ModelConfig.n_primitives (was K), no model.rotation, loss.rigid or train.curriculum, Adam state
@@ -79,6 +80,8 @@ class Trainer:
         self._last_centres = None  # rendered Gaussian centres whose gradient the clone rule reads
         self._box = torch.tensor(np.asarray(data.motion_range), dtype=torch.float32)
         self.recycled = 0  # deformation-network units re-initialised (train.recycle_every)
+        self.tracked = False  # the tracking stage (train.track_iters) has run
+        self.track_info: dict = {}
 
     # ----- stages and optimiser -------------------------------------------------------------
     def stage(self, it: int | None = None) -> str:
@@ -96,7 +99,10 @@ class Trainer:
         groups = [{"params": [p.e_raw, p.log_scale], "lr": t.lr_primitive * scale, "name": "shape"},
                   {"params": [p.opacity_raw], "lr": t.lr_primitive * t.lr_opacity_scale * scale, "name": "opacity"},
                   {"params": [g.sh], "lr": t.lr_sh * scale, "name": "sh"}]
-        if stage != "refine":
+        # After tracking, the network's offsets are fitted to these canonical poses: moving them
+        # in the main stage loses the tracked motion (sunglasses' temples: EPE 0.119 held, 0.317 /
+        # 0.423 = static's when they move; docs/2026-12-19-thin-parts-and-tracking.md)
+        if stage == "warmup" or (stage == "main" and not self.tracked):
             groups.append({"params": [p.T, p.rot6d], "lr": t.lr_primitive, "name": "pose"})
         else:
             groups.append({"params": [g.bary_logits, g.log_scale_offset, g.quat_offset], "lr": t.lr_gaussian * scale, "name": "gaussian"})
@@ -140,7 +146,8 @@ class Trainer:
             dTs = torch.stack([o[0] for o in offs])
             rots = torch.stack([m.posed_rotation(o[1]) for o in offs])
             L["smooth"] = cfg.loss.smooth * losses.loss_smooth(dTs, rots)
-            if stage == "main" and main_progress < cfg.loss.trans_until:
+            # L_trans holds primitives in place early; after tracking it would pull the tracked motion back
+            if stage == "main" and main_progress < cfg.loss.trans_until and cfg.train.track_iters == 0:
                 L["trans"] = cfg.loss.trans * losses.loss_trans(posed.dT)
             if m.cfg.deform:
                 back = m.inverse_offset((m.prims.T + posed.dT).detach(), t)
@@ -148,7 +155,43 @@ class Trainer:
         return L
 
     def sample_frame(self) -> int:
+        t = self.cfg.train
+        if t.track_iters > 0 and self.stage() == "warmup":  # the canonical state is the start's
+            still = np.flatnonzero(np.asarray(self.data.times) <= t.track_still)
+            if len(still):
+                return int(still[self.rng.integers(len(still))])
         return int(self.rng.integers(len(self.data.times)))
+
+    def _tracking_due(self) -> bool:
+        return self.cfg.train.track_iters > 0 and not self.tracked and self.iteration == self.cfg.train.warmup_iters
+
+    def track(self) -> dict:
+        """The tracking stage (method/track.py): each frame's poses in time order, then the
+        deformation network fitted to them. The tracked poses go to tracked_poses.npz."""
+        t = self.cfg.train
+        for param in self.model.parameters():
+            param.requires_grad_(False)
+        start = time.perf_counter()
+        bar = tqdm(total=len(self.data.times), desc="D-Prism tracking", unit="frame", disable=not self.progress, leave=False)
+        T, R = track_poses(self.model, self.data, self.cfg, self.bg, self.backend, progress=lambda n: bar.update(), seed=t.seed)
+        bar.close()
+        track_s = time.perf_counter() - start
+        m = self.model
+        if m.cfg.deform:
+            err = fit_network(m, self.data.times, T, R, t.track_fit_iters, t.track_fit_lr, seed=t.seed)
+        else:  # the deform=false table takes the tracked poses as they are
+            with torch.no_grad():
+                rows = [m.frame_index(x) for x in self.data.times]
+                m.frame_dT[rows] = T - m.prims.T[None]
+                m.frame_dR[rows] = matrix_to_rotation_6d(R) - m.prims.rot6d[None]
+            err = 0.0
+        path = self.run_dir / "tracked_poses.npz"
+        tmp = path.with_name(f".tracked_poses.tmp{os.getpid()}.npz")
+        np.savez(tmp, times=np.asarray(self.data.times), T=T.numpy(), R=R.numpy())
+        os.replace(tmp, path)
+        self._stage = None  # the main stage builds its optimizer afresh
+        return {"track_s": round(track_s, 1), "fit_s": round(time.perf_counter() - start - track_s, 1),
+                "fit_mean_dT_error": round(err, 5)}
 
     def _inside_points(self, posed) -> torch.Tensor:
         """cfg.loss.over_points random points inside each posed primitive, world [K * n, 3]."""
@@ -203,7 +246,7 @@ class Trainer:
         torch.save({"version": CHECKPOINT_VERSION, "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict() if self.optimizer else None,
                     "stage": self._stage, "iteration": self.iteration, "rng": self.rng.bit_generator.state,
                     "torch_rng": torch.get_rng_state(), "history": self.history, "seconds": self.seconds, "recycled": self.recycled,
-                    "config": self.cfg.to_dict(), "controller": getattr(self.controller, "state", lambda: None)()}, tmp)
+                    "tracked": self.tracked, "track_info": self.track_info, "config": self.cfg.to_dict(), "controller": getattr(self.controller, "state", lambda: None)()}, tmp)
         os.replace(tmp, path)
         return path
 
@@ -222,6 +265,7 @@ class Trainer:
         load_resizable(self.model, ckpt["model"])
         self.iteration, self.history, self.seconds = ckpt["iteration"], ckpt["history"], ckpt["seconds"]
         self.recycled = ckpt.get("recycled", 0)
+        self.tracked, self.track_info = ckpt.get("tracked", False), ckpt.get("track_info", {})
         self.rng.bit_generator.state = ckpt["rng"]
         torch.set_rng_state(ckpt["torch_rng"])
         if ckpt.get("controller") is not None and hasattr(self.controller, "load_state"):
@@ -237,7 +281,13 @@ class Trainer:
         seconds0 = self.seconds
         bar = tqdm(total=self.total, initial=self.iteration, desc="D-Prism", unit="it", disable=not self.progress,
                    leave=False, dynamic_ncols=True)
-        while self.iteration < self.total:
+        while self.iteration < self.total or self._tracking_due():
+            if self._tracking_due():
+                self.track_info = self.track()
+                self.tracked = True
+                self.seconds = seconds0 + time.perf_counter() - start
+                self.save_checkpoint()
+                continue
             record = self.step()
             if self.iteration % self.cfg.train.log_every == 0 or self.iteration == self.total:
                 record["K"] = self.model.prims.n_primitives
@@ -249,4 +299,4 @@ class Trainer:
             bar.update()
         bar.close()
         return {"iterations": self.iteration, "seconds": round(self.seconds, 2), "resumed": resumed,
-                "seconds_per_iteration": round(self.seconds / max(self.iteration, 1), 4), "K_final": self.model.prims.n_primitives, "recycled_units": self.recycled}
+                "seconds_per_iteration": round(self.seconds / max(self.iteration, 1), 4), "K_final": self.model.prims.n_primitives, "recycled_units": self.recycled, **self.track_info}

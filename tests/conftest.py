@@ -22,3 +22,18 @@ def tiny_door(tmp_path_factory) -> Path:
 def door_128(tmp_path_factory) -> Path:
     """A door sequence at 128x128 for the mask test (edge pixels matter less)."""
     return build_tiny(tmp_path_factory.mktemp("data128"), "door", resolution=128, frames=6)
+
+
+def tiny_trainer(seq_root, run_dir, iters=(5, 15, 0), **train):
+    """A Trainer of the cpu preset on a tiny sequence at 32 px: 6 primitives of 30 Gaussians, no
+    adaptive control; iters = (warm-up, main, refinement); **train: more train options."""
+    from dynprim_bench.sequence import load_sequence
+    from method.config import apply_overrides, preset
+    from method.data import TrainingData
+    from method.train import Trainer
+
+    cfg = apply_overrides(preset("cpu", "door"), {"model": {"n_gs": 30, "n_primitives": 6}, "train": {
+        "resolution": 32, "warmup_iters": iters[0], "main_iters": iters[1], "refine_iters": iters[2],
+        "ckpt_every": 5, "control_every": 0, **train}})
+    data = TrainingData.from_sequence(load_sequence(seq_root), cfg.train.resolution, crop=cfg.train.crop)
+    return Trainer(cfg, data, run_dir, progress=False)

@@ -21,6 +21,8 @@ from method.render.splat_torch import project_gaussians, rasterize_brute_force, 
 from method.rotation import matrix_to_rotation_6d, rotation_6d_to_matrix, so3_angle
 from method.train import Trainer
 
+from conftest import tiny_trainer
+
 
 def _sq(e1, e2, s=(1.0, 1.0, 1.0), level=3):
     v, _ = icosphere(level)
@@ -310,22 +312,13 @@ def test_gsplat_matches_torch():  # pragma: no cover - runs only where CUDA exis
     torch.testing.assert_close(out.cpu(), ref, atol=2e-2, rtol=0)
 
 
-def _tiny_trainer(seq_root, run_dir, iters=(5, 15, 0), **train):
-    from dynprim_bench.sequence import load_sequence
-    cfg = apply_overrides(preset("cpu", "door"), {"model": {"n_gs": 30, "n_primitives": 6}, "train": {
-        "resolution": 32, "warmup_iters": iters[0], "main_iters": iters[1], "refine_iters": iters[2],
-        "ckpt_every": 5, "control_every": 0, **train}})
-    data = TrainingData.from_sequence(load_sequence(seq_root), cfg.train.resolution, crop=cfg.train.crop)
-    return Trainer(cfg, data, run_dir, progress=False)
-
-
 def _eval_loss(trainer):
     with torch.no_grad():
         return float(np.mean([float(sum(trainer.losses(i).values())) for i in range(len(trainer.data.times))]))
 
 
 def test_twenty_iterations_reduce_the_loss(tiny_door, tmp_path):
-    tr = _tiny_trainer(tiny_door, tmp_path / "run")
+    tr = tiny_trainer(tiny_door, tmp_path / "run")
     tr.build_optimizer()
     before = _eval_loss(tr)
     info = tr.run()
@@ -337,12 +330,12 @@ def test_twenty_iterations_reduce_the_loss(tiny_door, tmp_path):
 
 
 def test_interrupted_training_resumes_to_the_same_state(tiny_door, tmp_path):
-    full = _tiny_trainer(tiny_door, tmp_path / "full", (4, 8, 2))
+    full = tiny_trainer(tiny_door, tmp_path / "full", (4, 8, 2))
     full.run()
-    part = _tiny_trainer(tiny_door, tmp_path / "part", (4, 8, 2))
+    part = tiny_trainer(tiny_door, tmp_path / "part", (4, 8, 2))
     part.total = 7  # "killed" after 7 iterations (a checkpoint is written at the end)
     part.run()
-    resumed = _tiny_trainer(tiny_door, tmp_path / "part", (4, 8, 2))
+    resumed = tiny_trainer(tiny_door, tmp_path / "part", (4, 8, 2))
     info = resumed.run()
     assert info["resumed"] and info["iterations"] == 14
     for (n, a), (_, b) in zip(full.model.state_dict().items(), resumed.model.state_dict().items()):
@@ -572,15 +565,15 @@ def test_recycling_is_seeded():
 
 
 def test_trainer_recycles_a_network_whose_last_layer_died_and_keeps_the_count_through_a_resume(tiny_door, tmp_path):
-    tr = _tiny_trainer(tiny_door, tmp_path / "run", (2, 6, 0), recycle_every=3)
+    tr = tiny_trainer(tiny_door, tmp_path / "run", (2, 6, 0), recycle_every=3)
     with torch.no_grad():
         tr.model.deform.layers[-1].bias.fill_(-1e3)
     info = tr.run()
     assert info["recycled_units"] >= 128  # the dead last layer at least, at iteration 5
-    resumed = _tiny_trainer(tiny_door, tmp_path / "run", (2, 6, 0), recycle_every=3)
+    resumed = tiny_trainer(tiny_door, tmp_path / "run", (2, 6, 0), recycle_every=3)
     resumed.try_resume()
     assert resumed.recycled == info["recycled_units"]
-    alive = _tiny_trainer(tiny_door, tmp_path / "alive", (2, 6, 0), recycle_every=3)
+    alive = tiny_trainer(tiny_door, tmp_path / "alive", (2, 6, 0), recycle_every=3)
     assert alive.run()["recycled_units"] == 0  # a network whose last layer lives is left alone
 
 
