@@ -86,7 +86,6 @@ class TrainConfig:
     track_lr_rotation: float = 1e-2  # ... and of its rotation vector (radians)
     track_rigid: float = 0.05  # weight of the local-rigidity term between neighbouring primitives (cube: 0 drifts, 0.2 loses the turn)
     track_neighbours: int = 6
-    track_hold: float = 0.0  # weight of the pull toward the canonical pose (track.hold_loss): still parts stay still
     track_window: int = 2  # a frame's pose is fitted to the frames this many steps either side too
     track_velocity: float = 1.0  # share of the previous frame's step a frame starts from
     track_fit_iters: int = 1_000  # full-batch Adam steps fitting the network to the tracked poses

@@ -2,12 +2,11 @@
 primitives to the first frames, each training frame in time order gets its own rigid pose per
 primitive, fitted by the image losses with the canonical shapes and colours frozen, starting from
 the previous frame's pose moved on at the previous frame's velocity. Neighbouring primitives are
-tied by a local-rigidity term, and `train.track_hold` pulls every primitive toward its canonical
-pose (`hold_loss`). The deformation network is then fitted to the tracked poses (`fit_network`),
-so the main stage starts from them; with `model.deform=false` the per-frame table takes them as
-they are. Measured (docs/2026-12-19-thin-parts-and-tracking.md): the tracked table follows the
-sunglasses' temples, which no network run does, but the still parts of the other objects drift,
-and the main stage returns the motion to the static state.
+tied by a local-rigidity term. The deformation network is then fitted to the tracked poses
+(`fit_network`) and the main stage refines it with the canonical poses kept fixed; with
+`model.deform=false` the per-frame table takes them as they are. Measured
+(docs/2026-12-19-thin-parts-and-tracking.md): it follows the sunglasses' temples, which no
+untracked run does; the door's leaf it follows worse than the preset's main stage.
 
 Why: from a frozen-network warm-up the image loss has no descent path to large part motions (the
 cube's top layer settles on the 90-degree alias of its turn, the chest's lid stays shut;
@@ -59,16 +58,6 @@ def rigidity_loss(T: torch.Tensor, R: torch.Tensor, T_prev: torch.Tensor, R_prev
     return (w * (offset + turn)).sum() / w.sum()
 
 
-def hold_loss(T: torch.Tensor, R: torch.Tensor, T0: torch.Tensor, R0: torch.Tensor, radius: float = 0.5) -> torch.Tensor:
-    """Pull toward the canonical pose: mean over primitives of |T - T0| + radius x angle(R R0^T)
-    (scene units; radius turns radians into the displacement of a point that far from the centre).
-    Not squared (a group lasso), so that a primitive whose images do not ask it to move stays
-    exactly where it is instead of drifting with its neighbours; most of an articulated object
-    holds still. T [K, 3], R [K, 3, 3]."""
-    shift = ((T - T0).pow(2).sum(-1) + 1e-12).sqrt()  # differentiable at 0
-    return (shift + radius * so3_angle(R @ R0.transpose(-1, -2))).mean()
-
-
 def _posed(model, T: torch.Tensor, R: torch.Tensor) -> Posed:
     rot6d = matrix_to_rotation_6d(R)
     p = model.prims
@@ -109,8 +98,6 @@ def track_poses(model, data, cfg, bg: torch.Tensor, backend: str, progress=None,
                     + t_cfg.track_rigid * rigidity_loss(T, R, T_prev, R_prev, pairs))
             if l_cfg.range > 0:
                 loss = loss + l_cfg.range * losses.loss_range(T, box, l_cfg.range_pad)
-            if t_cfg.track_hold > 0:
-                loss = loss + t_cfg.track_hold * hold_loss(T, R, T0, R0)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from method.rotation import axis_angle_to_matrix, rotation_6d_to_matrix
-from method.track import fit_network, hold_loss, neighbour_pairs, rigidity_loss, track_poses
+from method.track import fit_network, neighbour_pairs, rigidity_loss, track_poses
 from conftest import tiny_trainer
 
 
@@ -36,15 +36,6 @@ def test_rigidity_is_zero_for_a_rigid_motion_and_the_moved_distance_for_one_move
     eye = torch.eye(3).expand(2, 3, 3)
     shifted = two + torch.tensor([[0.0, 0, 0], [0.1, 0, 0]])  # b = 1 moves 0.1 away from a = 0, no turn
     assert abs(float(rigidity_loss(shifted, eye, two, eye, neighbour_pairs(two, 1))) - 0.1) < 1e-6
-
-
-def test_hold_is_the_mean_shift_plus_radius_times_turn_and_zero_at_the_canonical_pose():
-    T0 = torch.tensor([[0.0, 0, 0], [1.0, 2, 3]])
-    R0 = torch.eye(3).expand(2, 3, 3)
-    assert float(hold_loss(T0, R0, T0, R0)) < 1e-5
-    T = T0 + torch.tensor([[0.0, 0, 0], [0.3, 0.0, 0.4]])  # the second moves 0.5
-    R = torch.stack([torch.eye(3), axis_angle_to_matrix(torch.tensor([0.0, 0.2, 0.0]))])  # ... and turns 0.2 rad
-    assert abs(float(hold_loss(T, R, T0, R0, radius=0.5)) - (0.5 + 0.5 * 0.2) / 2) < 1e-5
 
 
 def test_tracking_recovers_a_translation_from_the_models_own_renders(tiny_door, tmp_path):
