@@ -77,7 +77,8 @@ def _register_configs(chosen: set[str]) -> None:
                 defaults = dict(getattr(method_class(name), "default_options", {}))
             except BenchmarkError:
                 pass
-        cs.store(group="method", name=name, node={"name": name, **defaults})
+        # seed: None = the evaluate seed (`seed=`); `method.seed=` gives the method its own
+        cs.store(group="method", name=name, node={"name": name, "seed": None, **defaults})
 
 
 def _methods_in_argv(argv: list[str]) -> set[str]:
@@ -236,7 +237,8 @@ def run_one(cfg, method_name: str, obj: str, threads_info: dict | None = None) -
     out = Path(cfg.results_dir) / method_name / obj
     check_overwrite(out / "metrics.json", fingerprint, bool(cfg.overwrite))
     options = {k: v for k, v in OmegaConf.to_container(cfg.method, resolve=True).items() if k != "name"}
-    options.setdefault("seed", cfg.seed)
+    if options.get("seed") is None:
+        options["seed"] = cfg.seed
     if "progress" in options:
         options["progress"] = bool(options["progress"]) and bool(cfg.progress)
     method = make_method(method_name, **options)

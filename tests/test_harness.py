@@ -229,6 +229,17 @@ def test_leaderboard_shows_not_applicable_metrics_with_their_reason(tmp_path):
     assert "- rigid: rigid gives no joints (door)" in text
 
 
+def test_method_seed_overrides_the_evaluate_seed_only_for_the_method(tiny_door, tmp_path):
+    common = [f"data_dir={tiny_door.parent}", f"work_dir={tmp_path / 'runs'}", "progress=false",
+              "metrics=[tracking]", "tracking.n_points=500", "seed=3"]
+    for extra, method_seed in (([], 3), (["method.seed=7"], 7)):
+        results = tmp_path / f"results{method_seed}"
+        proc = _cli("method=oracle", "object=door", f"results_dir={results}", *common, *extra)
+        assert proc.returncode == 0, proc.stderr
+        config = json.loads((results / "oracle" / "door" / "metrics.json").read_text())["config"]
+        assert config["method"]["seed"] == method_seed and config["seed"] == 3
+
+
 def test_cli_bad_input_exits_2(tiny_door, tmp_path):
     proc = _cli("method=stattic", "object=door", f"data_dir={tiny_door.parent}")
     assert proc.returncode == 2 and "unknown method 'stattic'" in proc.stderr and "static" in proc.stderr
