@@ -99,7 +99,7 @@ class DPrismMethod(Method):
         self.pixel_scale = self.trainer.data.pixel_scale
         try:
             self.train_info = self.trainer.run()
-        except ValueError as exc:  # a checkpoint of another version or configuration
+        except (ValueError, FloatingPointError) as exc:  # a checkpoint of another version or configuration; divergence
             raise BenchmarkError(f"method 'dprism': {exc}") from None
         self.model = self.trainer.model.eval()
         self.workdir = workdir

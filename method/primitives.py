@@ -49,11 +49,28 @@ def inside_outside(x_local: torch.Tensor, e: torch.Tensor, s: torch.Tensor) -> t
     return xz ** (e2 / e1) + q[..., 1] ** (2 / e1)
 
 
+def log_inside_outside(x_local: torch.Tensor, e: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+    """log f of inside_outside, computed in log space (log-sum-exp): finite, with a finite
+    gradient, where f itself overflows float32 (far points of a thin primitive with small e)."""
+    e1, e2 = e[:, None, 0], e[:, None, 1]
+    lq = (x_local / s[:, None, :]).abs().clamp_min(EPS).log()
+    lxz = torch.logaddexp(lq[..., 0] * (2 / e2), lq[..., 2] * (2 / e2))
+    return torch.logaddexp(lxz * (e2 / e1), lq[..., 1] * (2 / e1))
+
+
 def radial_sdf(x_local: torch.Tensor, e: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
     """Radial Euclidean distance approximation of the signed distance (negative inside):
-    |x| (1 - f^(-e1/2)) (Jaklic et al.); x_local [K, N, 3] -> [K, N]."""
-    f = inside_outside(x_local, e, s)
-    return x_local.norm(dim=-1) * (1 - f.clamp_min(EPS) ** (-e[:, None, 0] / 2))
+    |x| (1 - f^(-e1/2)) (Jaklic et al.); x_local [K, N, 3] -> [K, N]. Where f overflows float32,
+    f^(-e1/2) comes from log_inside_outside; elsewhere from f itself, as before (the same numbers)."""
+    e1 = e[:, None, 0]
+    with torch.no_grad():
+        finite = torch.isfinite(inside_outside(x_local, e, s))
+    # an overflowing f has an infinite local derivative, and 0 x inf is NaN even where its branch
+    # is not selected: that branch gets a harmless point (q = 1) instead
+    safe = torch.where(finite[..., None], x_local, s[:, None, :].expand_as(x_local))
+    plain = inside_outside(safe, e, s).clamp_min(EPS) ** (-e1 / 2)
+    logged = torch.exp(-e1 / 2 * log_inside_outside(x_local, e, s))
+    return x_local.norm(dim=-1) * (1 - torch.where(finite, plain, logged))
 
 
 def log_beta(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

@@ -211,6 +211,7 @@ class Trainer:
         total = sum(L.values())
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
+        self._check_finite(total, L)
         if self._last_centres is not None:
             self.controller.observe(self._last_centres.grad)
         self._last_centres = None
@@ -224,6 +225,17 @@ class Trainer:
         if (self.stage() == "main" and t.recycle_every > 0 and self.model.cfg.deform and done_main % t.recycle_every == 0):
             self.recycle()
         return {"iteration": self.iteration, "stage": self._stage, "total": float(total.detach()), **{k: float(v.detach()) for k, v in L.items()}}
+
+    def _check_finite(self, total: torch.Tensor, L: dict) -> None:
+        """Stop before a non-finite loss or gradient reaches the parameters (and a checkpoint)."""
+        bad = [name for name, p in self.model.named_parameters() if p.grad is not None and p.requires_grad
+               and not bool(torch.isfinite(p.grad).all())]
+        if bad or not bool(torch.isfinite(total)):
+            terms = ", ".join(f"{k} {float(v.detach()):.4g}" for k, v in L.items())
+            raise FloatingPointError(
+                f"D-Prism training diverged at iteration {self.iteration} ({self._stage} stage): non-finite "
+                f"{'gradient of ' + ', '.join(bad) if bad else 'loss'} (loss terms: {terms}); the parameters were "
+                f"not updated, and the last checkpoint in {self.run_dir} is kept")
 
     def recycle(self) -> int:
         """When the deformation network's last hidden layer has no live unit (none positive for any

@@ -625,3 +625,44 @@ def test_gt_motion_loss_script_equals_the_trained_loss_when_no_primitive_carries
     some = subprocess.run([*script, "--share", "0.0"], capture_output=True, text=True)  # every primitive on a moving part carries it
     assert some.returncode == 0, some.stderr
     assert any(trained != moved for trained, moved, _ in columns(some.stdout))
+
+
+def test_radial_sdf_stays_finite_with_a_finite_gradient_where_the_inside_outside_function_overflows():
+    from method.losses import loss_over
+    from method.primitives import radial_sdf
+
+    # a thin, box-like primitive (e = 0.1) and a point 200 x its width away: f ~ e^106 > float32's max
+    e = torch.tensor([[0.1, 0.1]], requires_grad=True)
+    s = torch.tensor([[0.01, 0.02, 0.4]], requires_grad=True)
+    x = torch.tensor([[[2.0, 0.5, 0.0]]])
+    assert not torch.isfinite(inside_outside(x, e, s)).any()
+    x64, e64, s64 = x.double(), e.detach().double(), s.detach().double()
+    exact = x64.norm(dim=-1) * (1 - inside_outside(x64, e64, s64) ** (-e64[:, None, 0] / 2))
+    torch.testing.assert_close(radial_sdf(x, e, s).double(), exact, rtol=1e-5, atol=0)
+    # L_over at that point is 0 (clamped) and its gradient was NaN (0 x inf): it must be 0
+    loss_over(x[0], torch.zeros(1, 3), torch.eye(3)[None], e, s, torch.ones(1)).backward()
+    assert torch.isfinite(e.grad).all() and torch.isfinite(s.grad).all()
+
+
+def test_radial_sdf_is_the_plain_formula_wherever_that_is_finite():
+    from method.primitives import EPS, radial_sdf
+
+    gen = torch.Generator().manual_seed(0)
+    e = 0.1 + 1.8 * torch.rand(4, 2, generator=gen)
+    s = 0.05 + torch.rand(4, 3, generator=gen)
+    x = torch.randn(4, 50, 3, generator=gen)
+    f = inside_outside(x, e, s)
+    assert torch.isfinite(f).all()
+    assert torch.equal(radial_sdf(x, e, s), x.norm(dim=-1) * (1 - f.clamp_min(EPS) ** (-e[:, None, 0] / 2)))
+
+
+def test_a_non_finite_gradient_stops_training_before_the_parameters_change(tiny_door, tmp_path):
+    tr = tiny_trainer(tiny_door, tmp_path / "run", (2, 4, 0))
+    tr.run()
+    before = {n: p.detach().clone() for n, p in tr.model.named_parameters()}
+    hook = tr.model.gaussians.sh.register_hook(lambda g: g * float("nan"))
+    with pytest.raises(FloatingPointError, match=r"iteration 6 \(refine stage\).*gaussians\.sh"):
+        tr.step()
+    hook.remove()
+    for n, p in tr.model.named_parameters():
+        assert torch.equal(p, before[n]), n
