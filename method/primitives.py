@@ -1,6 +1,8 @@
 """Superquadric primitives made from a unit icosphere (D-Prism Sec. 3.1.1, as DBW)."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 import trimesh
@@ -43,15 +45,20 @@ def superquadric_points(eta: torch.Tensor, omega: torch.Tensor, e: torch.Tensor,
 def inside_outside(x_local: torch.Tensor, e: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
     """Superquadric inside-outside function f (< 1 inside, = 1 on the surface) for the mapping
     above: f = ((|x/s1|^(2/e2) + |z/s3|^(2/e2))^(e2/e1) + |y/s2|^(2/e1)). x_local [K, N, 3]."""
+    return _inside_outside_terms(x_local, e, s)[1]
+
+
+def _inside_outside_terms(x_local: torch.Tensor, e: torch.Tensor, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(|x/s1|^(2/e2) + |z/s3|^(2/e2), f) of inside_outside."""
     e1, e2 = e[:, None, 0], e[:, None, 1]
     q = (x_local / s[:, None, :]).abs().clamp_min(EPS)
     xz = q[..., 0] ** (2 / e2) + q[..., 2] ** (2 / e2)
-    return xz ** (e2 / e1) + q[..., 1] ** (2 / e1)
+    return xz, xz ** (e2 / e1) + q[..., 1] ** (2 / e1)
 
 
 def log_inside_outside(x_local: torch.Tensor, e: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
     """log f of inside_outside, computed in log space (log-sum-exp): finite, with a finite
-    gradient, where f itself overflows float32 (far points of a thin primitive with small e)."""
+    gradient, where f's terms overflow or underflow float32."""
     e1, e2 = e[:, None, 0], e[:, None, 1]
     lq = (x_local / s[:, None, :]).abs().clamp_min(EPS).log()
     lxz = torch.logaddexp(lq[..., 0] * (2 / e2), lq[..., 2] * (2 / e2))
@@ -60,17 +67,21 @@ def log_inside_outside(x_local: torch.Tensor, e: torch.Tensor, s: torch.Tensor) 
 
 def radial_sdf(x_local: torch.Tensor, e: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
     """Radial Euclidean distance approximation of the signed distance (negative inside):
-    |x| (1 - f^(-e1/2)) (Jaklic et al.); x_local [K, N, 3] -> [K, N]. Where f overflows float32,
-    f^(-e1/2) comes from log_inside_outside; elsewhere from f itself, as before (the same numbers)."""
-    e1 = e[:, None, 0]
+    |x| (1 - f^(-e1/2)) (Jaklic et al.); x_local [K, N, 3] -> [K, N]. Where f's float32 terms
+    have an infinite derivative, f^(-e1/2) comes from log_inside_outside; elsewhere from f
+    itself, as before (the same numbers)."""
+    e1, e2 = e[:, None, 0], e[:, None, 1]
     with torch.no_grad():
-        finite = torch.isfinite(inside_outside(x_local, e, s))
-    # an overflowing f has an infinite local derivative, and 0 x inf is NaN even where its branch
-    # is not selected: that branch gets a harmless point (q = 1) instead
-    safe = torch.where(finite[..., None], x_local, s[:, None, :].expand_as(x_local))
+        xz, f = _inside_outside_terms(x_local, e, s)
+        # f overflows (a far point of a thin, box-like primitive), or xz^(e2/e1) with e2 < e1 is
+        # taken at an xz that underflowed (a point near the primitive's y axis): both have an
+        # infinite local derivative, and 0 x inf is NaN even where a clamp passes no gradient
+        hazard = ~torch.isfinite(f) | ((e2 < e1) & (xz < 1e-30))
+    # the hazardous entries' plain branch gets a harmless point (q = 1), so that it stays finite
+    safe = torch.where(hazard[..., None], s[:, None, :].expand_as(x_local), x_local)
     plain = inside_outside(safe, e, s).clamp_min(EPS) ** (-e1 / 2)
-    logged = torch.exp(-e1 / 2 * log_inside_outside(x_local, e, s))
-    return x_local.norm(dim=-1) * (1 - torch.where(finite, plain, logged))
+    logged = torch.exp(-e1 / 2 * log_inside_outside(x_local, e, s).clamp_min(math.log(EPS)))
+    return x_local.norm(dim=-1) * (1 - torch.where(hazard, logged, plain))
 
 
 def log_beta(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

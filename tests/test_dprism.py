@@ -627,19 +627,21 @@ def test_gt_motion_loss_script_equals_the_trained_loss_when_no_primitive_carries
     assert any(trained != moved for trained, moved, _ in columns(some.stdout))
 
 
-def test_radial_sdf_stays_finite_with_a_finite_gradient_where_the_inside_outside_function_overflows():
+@pytest.mark.parametrize("e, x", [
+    ((0.1, 0.1), (2.0, 0.5, 0.0)),  # box-like, a point 200 x its width away: f ~ e^106 > float32's max
+    ((0.75, 0.18), (0.0, 0.01, 0.0)),  # on the y axis: |x/s1|^(2/e2) underflows to 0, and e2/e1 < 1
+])
+def test_radial_sdf_has_a_finite_gradient_where_the_inside_outside_terms_leave_float32(e, x):
     from method.losses import loss_over
     from method.primitives import radial_sdf
 
-    # a thin, box-like primitive (e = 0.1) and a point 200 x its width away: f ~ e^106 > float32's max
-    e = torch.tensor([[0.1, 0.1]], requires_grad=True)
+    e = torch.tensor([e], requires_grad=True)
     s = torch.tensor([[0.01, 0.02, 0.4]], requires_grad=True)
-    x = torch.tensor([[[2.0, 0.5, 0.0]]])
-    assert not torch.isfinite(inside_outside(x, e, s)).any()
+    x = torch.tensor([[x]])
     x64, e64, s64 = x.double(), e.detach().double(), s.detach().double()
-    exact = x64.norm(dim=-1) * (1 - inside_outside(x64, e64, s64) ** (-e64[:, None, 0] / 2))
-    torch.testing.assert_close(radial_sdf(x, e, s).double(), exact, rtol=1e-5, atol=0)
-    # L_over at that point is 0 (clamped) and its gradient was NaN (0 x inf): it must be 0
+    exact = x64.norm(dim=-1) * (1 - inside_outside(x64, e64, s64).clamp_min(1e-6) ** (-e64[:, None, 0] / 2))
+    torch.testing.assert_close(radial_sdf(x, e, s).double(), exact, rtol=1e-5, atol=1e-7)
+    # L_over there is clamped (0 or not), and its gradient was NaN (0 x inf): it must be finite
     loss_over(x[0], torch.zeros(1, 3), torch.eye(3)[None], e, s, torch.ones(1)).backward()
     assert torch.isfinite(e.grad).all() and torch.isfinite(s.grad).all()
 
