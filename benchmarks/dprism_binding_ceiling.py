@@ -1,7 +1,10 @@
 """How much of D-Prism's tracking error is the binding: score a finished run with the adapter's
-binding and with an oracle binding that moves each GT sample with the rigid motion of the
-primitive that best explains its GT track. The oracle reads GT, so it is a ceiling reported
-beside the score, never the score.
+binding and with two oracle bindings. The per-point oracle moves each GT sample with the rigid
+motion of the primitive that best explains its GT track: with K primitives it picks, point by
+point, the best of K trajectories, so it also rewards motions that are right only by chance in
+places. The per-part oracle moves all samples of one GT part with the one primitive that best
+explains the part: the score of a binding that got the parts right and used the best motion for
+each. Both read GT, so they are ceilings reported beside the score, never the score.
 
     python benchmarks/dprism_binding_ceiling.py --data data/door --run runs/dprism/door [--options JSON]
 """
@@ -37,6 +40,19 @@ def oracle_owners(poses: np.ndarray, canonical: int, points: np.ndarray, gt: np.
     return owner
 
 
+def part_oracle_owners(poses: np.ndarray, canonical: int, points: np.ndarray, gt: np.ndarray, labels: np.ndarray,
+                       alive: np.ndarray) -> np.ndarray:
+    """For each GT part (labels [N]), the one alive primitive whose motion gives the part's points
+    the lowest mean error against their GT tracks; owners [N]."""
+    owner = np.zeros(len(points), dtype=np.int64)
+    for part in np.unique(labels):
+        on = labels == part
+        errs = {int(k): np.linalg.norm(candidate_tracks(poses, canonical, points[on], np.full(on.sum(), k)) - gt[:, on], axis=-1).mean()
+                for k in np.nonzero(alive)[0]}
+        owner[on] = min(errs, key=errs.get)
+    return owner
+
+
 def scores(pred: np.ndarray, gt: np.ndarray) -> dict:
     err = tracking.tracking_errors(pred, gt)
     return {"EPE": tracking.epe(err), "delta_0.05": tracking.delta_3d(err, 0.05), "delta_0.10": tracking.delta_3d(err, 0.10)}
@@ -59,7 +75,10 @@ def main() -> None:
     query = TrackQuery(gt[c].copy(), float(seq.times[c]), fi, bary, cfg.seed)
     poses = method._poses(seq.times)
     rows = {"adapter binding": scores(method.track(query, seq.times), gt),
-            "oracle binding (reads GT)": scores(candidate_tracks(poses, c, gt[c], oracle_owners(poses, c, gt[c], gt, method.alive)), gt)}
+            "per-point oracle (reads GT)": scores(candidate_tracks(poses, c, gt[c], oracle_owners(poses, c, gt[c], gt, method.alive)), gt)}
+    if seq.part_labels is not None:
+        labels = seq.part_labels[seq.gt_faces[fi, 0]]
+        rows["per-part oracle (reads GT)"] = scores(candidate_tracks(poses, c, gt[c], part_oracle_owners(poses, c, gt[c], gt, labels, method.alive)), gt)
     for name, r in rows.items():
         print(f"{name:28s} EPE {r['EPE']:.4f}  delta_0.05 {r['delta_0.05']:.4f}  delta_0.10 {r['delta_0.10']:.4f}")
 
