@@ -29,27 +29,27 @@ def candidate_tracks(poses: np.ndarray, canonical: int, points: np.ndarray, owne
     return np.einsum("tnij,nj->tni", rel[..., :3, :3], points) + rel[..., :3, 3]
 
 
-def oracle_owners(poses: np.ndarray, canonical: int, points: np.ndarray, gt: np.ndarray, alive: np.ndarray) -> np.ndarray:
-    """For each point, the alive primitive whose motion gives the lowest mean error against its GT track."""
-    best = np.full(len(points), np.inf)
-    owner = np.zeros(len(points), dtype=np.int64)
+def primitive_errors(poses: np.ndarray, canonical: int, points: np.ndarray, gt: np.ndarray, alive: np.ndarray) -> np.ndarray:
+    """errors[k, n]: mean error over time (scene units) of point n moved with primitive k's motion
+    against its GT track gt [T, N, 3]; inf for primitives that are not alive."""
+    errors = np.full((len(alive), len(points)), np.inf)
     for k in np.nonzero(alive)[0]:
-        err = np.linalg.norm(candidate_tracks(poses, canonical, points, np.full(len(points), k)) - gt, axis=-1).mean(0)
-        better = err < best
-        best[better], owner[better] = err[better], k
-    return owner
+        errors[k] = np.linalg.norm(candidate_tracks(poses, canonical, points, np.full(len(points), k)) - gt, axis=-1).mean(0)
+    return errors
 
 
-def part_oracle_owners(poses: np.ndarray, canonical: int, points: np.ndarray, gt: np.ndarray, labels: np.ndarray,
-                       alive: np.ndarray) -> np.ndarray:
-    """For each GT part (labels [N]), the one alive primitive whose motion gives the part's points
-    the lowest mean error against their GT tracks; owners [N]."""
-    owner = np.zeros(len(points), dtype=np.int64)
+def oracle_owners(errors: np.ndarray) -> np.ndarray:
+    """For each point, the primitive whose motion gives the lowest mean error (errors [K, N] of primitive_errors)."""
+    return errors.argmin(0)
+
+
+def part_oracle_owners(errors: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """For each GT part (labels [N]), the one primitive whose motion gives the part's points the
+    lowest mean error (errors [K, N] of primitive_errors); owners [N]."""
+    owner = np.zeros(errors.shape[1], dtype=np.int64)
     for part in np.unique(labels):
         on = labels == part
-        errs = {int(k): np.linalg.norm(candidate_tracks(poses, canonical, points[on], np.full(on.sum(), k)) - gt[:, on], axis=-1).mean()
-                for k in np.nonzero(alive)[0]}
-        owner[on] = min(errs, key=errs.get)
+        owner[on] = errors[:, on].mean(1).argmin()
     return owner
 
 
@@ -74,11 +74,12 @@ def main() -> None:
     gt = tracking.points_on_mesh(seq.gt_vertices, seq.gt_faces, fi, bary)
     query = TrackQuery(gt[c].copy(), float(seq.times[c]), fi, bary, cfg.seed)
     poses = method._poses(seq.times)
+    errors = primitive_errors(poses, c, gt[c], gt, method.alive)
     rows = {"adapter binding": scores(method.track(query, seq.times), gt),
-            "per-point oracle (reads GT)": scores(candidate_tracks(poses, c, gt[c], oracle_owners(poses, c, gt[c], gt, method.alive)), gt)}
+            "per-point oracle (reads GT)": scores(candidate_tracks(poses, c, gt[c], oracle_owners(errors)), gt)}
     if seq.part_labels is not None:
         labels = seq.part_labels[seq.gt_faces[fi, 0]]
-        rows["per-part oracle (reads GT)"] = scores(candidate_tracks(poses, c, gt[c], part_oracle_owners(poses, c, gt[c], gt, labels, method.alive)), gt)
+        rows["per-part oracle (reads GT)"] = scores(candidate_tracks(poses, c, gt[c], part_oracle_owners(errors, labels)), gt)
     for name, r in rows.items():
         print(f"{name:28s} EPE {r['EPE']:.4f}  delta_0.05 {r['delta_0.05']:.4f}  delta_0.10 {r['delta_0.10']:.4f}")
 

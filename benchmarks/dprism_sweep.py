@@ -33,7 +33,7 @@ def run_one(data: Path, sequence: str, options: dict, work: Path, with_mesh: boo
     from dynprim_bench.sequence import load_sequence
 
     sys.path.insert(0, str(Path(__file__).parent))
-    from dprism_binding_ceiling import candidate_tracks, oracle_owners, scores
+    from dprism_binding_ceiling import candidate_tracks, oracle_owners, primitive_errors, scores
 
     seq = load_sequence(data / sequence)
     method = make_method("dprism", progress=False, seed=0, **options)
@@ -48,7 +48,7 @@ def run_one(data: Path, sequence: str, options: dict, work: Path, with_mesh: boo
     method.options["binding"] = "nearest"  # the paper's rule, beside the default
     nearest = scores(method.track(TrackQuery(gt[0].copy(), float(seq.times[0]), fi, bary, cfg.seed), seq.times), gt)
     poses = method._poses(seq.times)
-    ceiling = scores(candidate_tracks(poses, 0, gt[0], oracle_owners(poses, 0, gt[0], gt, method.alive)), gt)
+    ceiling = scores(candidate_tracks(poses, 0, gt[0], oracle_owners(primitive_errors(poses, 0, gt[0], gt, method.alive))), gt)
     row = {k: res.metrics.get(k) for k in ("EPE", "delta_0.05", "delta_0.10", "CD_d_1e-3")}
     row.update({f"EPE_{p}": v for p, v in res.extra.get("per_part_EPE", {}).items()})
     row.update({"nearest_bind_delta_0.10": nearest["delta_0.10"], "oracle_bind_delta_0.10": ceiling["delta_0.10"], "oracle_bind_EPE": ceiling["EPE"],

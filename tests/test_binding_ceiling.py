@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from dprism_binding_ceiling import candidate_tracks, oracle_owners, part_oracle_owners  # noqa: E402
+from dprism_binding_ceiling import candidate_tracks, oracle_owners, part_oracle_owners, primitive_errors  # noqa: E402
 
 
 def test_per_point_and_per_part_oracles_pick_the_motions_that_explain_the_gt_tracks():
@@ -21,6 +21,9 @@ def test_per_point_and_per_part_oracles_pick_the_motions_that_explain_the_gt_tra
     moved = candidate_tracks(poses, 0, points, np.array([0, 0, 1, 1, 0]))
     np.testing.assert_allclose(moved[2, 2], points[2] + step)
     # point 4: still (primitive 0) errs by 0.5 on average, +x by 1.0; the dead -x one is never used
-    assert oracle_owners(poses, 0, points, gt, alive).tolist() == [0, 0, 1, 1, 0]
+    errors = primitive_errors(poses, 0, points, gt, alive)
+    np.testing.assert_allclose(errors[:2, 4], [0.5, 1.0])
+    assert np.isinf(errors[2]).all()
+    assert oracle_owners(errors).tolist() == [0, 0, 1, 1, 0]
     # part 1 with primitive 1: errors 0, 0, 1.0 (mean 1/3); with primitive 0: 0.5, 0.5, 0.5
-    assert part_oracle_owners(poses, 0, points, gt, labels, alive).tolist() == [0, 0, 1, 1, 1]
+    assert part_oracle_owners(errors, labels).tolist() == [0, 0, 1, 1, 1]
