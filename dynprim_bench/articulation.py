@@ -17,6 +17,7 @@ from scipy.spatial.transform import Rotation
 
 REVOLUTE_MIN_ANGLE = np.radians(2.0)  # below this largest rotation a joint is not revolute
 PRISMATIC_MIN_TRAVEL = 0.01  # scene units: below this largest translation (and no rotation) it is fixed
+COLLINEAR = 0.1  # centres whose second principal spread is under this share of the first lie on a line
 
 
 @dataclass
@@ -60,10 +61,26 @@ def rigidity_deviation(poses: np.ndarray, centres: np.ndarray) -> np.ndarray:
     return np.maximum(dev, dev.T)
 
 
-def rigid_groups(poses: np.ndarray, centres: np.ndarray, tol: float = 0.02) -> np.ndarray:
-    """Labels [K] of the connected components of "moves rigidly with" (rigidity_deviation < tol)."""
-    linked = rigidity_deviation(poses, centres) < tol
-    return connected_components(coo_matrix(linked.astype(np.int8)), directed=False)[1]
+def distance_change(tracks: np.ndarray, canonical: int = 0) -> np.ndarray:
+    """change[k, l] = mean over time of | |x_k(t) - x_l(t)| - |x_k(c) - x_l(c)| | for point tracks
+    [T, K, 3] (scene units): 0 for points of one rigid body, whatever it does. Needs no
+    orientations, which a learned primitive's images pin only loosely."""
+    d = np.linalg.norm(tracks[:, :, None] - tracks[:, None], axis=-1)  # [T, K, K]
+    return np.abs(d - d[canonical:canonical + 1]).mean(0)
+
+
+def rigid_clusters(tracks: np.ndarray, canonical: int = 0, tol: float = 0.03) -> np.ndarray:
+    """Labels [K] (0, 1, ...) of members whose centre tracks [T, K, 3] keep their mutual distances:
+    average-linkage clusters of distance_change cut at `tol` (scene units). Average linkage, not
+    "any pair within tol": a member on a hinge's axis keeps its distance to both sides and would
+    chain them into one group."""
+    from scipy.cluster.hierarchy import fcluster, linkage
+    from scipy.spatial.distance import squareform
+
+    if tracks.shape[1] == 1:
+        return np.zeros(1, dtype=np.int64)
+    change = distance_change(tracks, canonical)
+    return fcluster(linkage(squareform(change, checks=False), "average"), tol, "distance") - 1
 
 
 def base_group(poses: np.ndarray, labels: np.ndarray, weights: np.ndarray | None = None) -> int:
@@ -178,21 +195,22 @@ def joint_distance(a: Joint, b: Joint) -> float:
 
 def articulate(poses: np.ndarray, centres: np.ndarray, canonical: int = 0, weights: np.ndarray | None = None,
                tol: float = 0.03, use_rotations: bool = True) -> tuple[np.ndarray, int, list[Joint]]:
-    """Parts and joints from member poses [T, K, 4, 4] (a reconstruction's primitives, or GT parts):
-    1. the base: the members moving rigidly (rigidity_deviation < tol) with the member that moves
-       least in the world;
-    2. a joint fitted to each other member's motion relative to the base (fit_joint);
-    3. members whose joints are alike (joint_distance, average linkage, cut at 1) form one part,
-       and one joint is fitted to all its members' motions together.
-    Learned primitives of one part seldom move exactly as one body, so parts are grouped by their
-    joint (a shared axis and angle), not by mutual rigidity. Returns (labels [K], base label,
-    joints with `child` = member indices). Values run from the canonical frame.
-    use_rotations=False (learned primitives): members' joints come from their centre tracks
-    (fit_point_joint) and a part's joint from the per-frame rigid fit (kabsch) of its members'
-    centres (with fewer than three members: their single joints averaged)."""
+    """Parts and joints from member poses [T, K, 4, 4] (GT parts, or with use_rotations=False a
+    reconstruction's primitives); centres [K, 3] world points at the canonical frame. Returns (labels
+    [K], base label, joints with `child` = member indices); values run from the canonical frame.
+
+    use_rotations=True (exact poses): 1. the base: the members moving rigidly (rigidity_deviation <
+    tol) with the member that moves least in the world; 2. a joint fitted to each other member's
+    motion relative to the base (fit_joint); 3. members whose joints are alike (joint_distance,
+    average linkage, cut at 1) form one part, and one joint is fitted to all their motions together.
+
+    use_rotations=False (learned primitives, whose orientations the images pin only loosely; see
+    articulate_centres): the same from the members' centre tracks alone."""
     from scipy.cluster.hierarchy import fcluster, linkage
     from scipy.spatial.distance import squareform
 
+    if not use_rotations:
+        return articulate_centres(poses, centres, canonical, weights, tol)
     K = poses.shape[1]
     weights = np.ones(K) if weights is None else np.asarray(weights, dtype=np.float64)
     disp = np.linalg.norm(poses[:, :, :3, 3] - poses[canonical:canonical + 1, :, :3, 3], axis=-1).mean(0)
@@ -205,26 +223,64 @@ def articulate(poses: np.ndarray, centres: np.ndarray, canonical: int = 0, weigh
     moving = np.nonzero(~in_base)[0]
     labels = np.zeros(K, dtype=np.int64)
     joints = []
-    tracks = np.einsum("tkij,kj->tki", motion[..., :3, :3], centres) + motion[..., :3, 3]  # centres in base frame
     if len(moving):
-        single = [fit_joint(motion[:, k]) if use_rotations else fit_point_joint(tracks[:, k]) for k in moving]
+        single = [fit_joint(motion[:, k]) for k in moving]
         if len(moving) > 1:
-            d = np.array([[joint_distance(a, b) for b in single] for a in single])
-            d = np.minimum(d, 1e6)
+            d = np.minimum(np.array([[joint_distance(a, b) for b in single] for a in single]), 1e6)
             groups = fcluster(linkage(squareform(d, checks=False), "average"), 1.0, "distance")
         else:
             groups = np.ones(1, dtype=np.int64)
         for g in np.unique(groups):
             members = moving[groups == g]
-            if use_rotations:
-                joint = fit_joint(np.moveaxis(motion[:, members], 1, 0))
-            elif len(members) >= 3:
-                joint = fit_joint(np.stack([kabsch(tracks[canonical, members], tracks[t, members]) for t in range(len(tracks))]))
-            else:
-                joint = _average([single[list(moving).index(k)] for k in members])
+            joint = fit_joint(np.moveaxis(motion[:, members], 1, 0))
             joint.child = [int(k) for k in members]
             joints.append(joint)
             labels[members] = len(joints)
+    return labels, 0, joints
+
+
+def articulate_centres(poses: np.ndarray, centres: np.ndarray, canonical: int = 0, weights: np.ndarray | None = None,
+                       tol: float = 0.03) -> tuple[np.ndarray, int, list[Joint]]:
+    """articulate() for learned primitives, from their centre tracks x_k(t) = P_k(t) P_k(c)^-1 centres_k:
+    1. rigid groups: rigid_clusters of the tracks (members keeping their mutual distances within
+       `tol` on average over time);
+    2. the base: the group whose members move least in the world (mean displacement weighted by
+       `weights`, e.g. volumes); its motion per frame is the rigid fit (kabsch) of its members'
+       tracks (with fewer than three members: its least-moving member's pose);
+    3. a joint per other group, fitted to the per-frame rigid fit of its members' tracks in the
+       base's frame (fit_joint; fewer than three members, or members on a line, as a thin temple's
+       are: their fit_point_joint's averaged).
+    Grouping by each primitive's own joint (fitted to one centre track) split a door's tracked
+    frame into 17 groups: a primitive that barely moves gets a joint from its jitter."""
+    T, K = poses.shape[:2]
+    weights = np.ones(K) if weights is None else np.asarray(weights, dtype=np.float64)
+    homog = np.c_[centres, np.ones(K)]
+    world = np.einsum("tkij,kj->tki", poses @ np.linalg.inv(poses[canonical])[None], homog)[..., :3]  # [T, K, 3]
+    groups = rigid_clusters(world, canonical, tol)
+    disp = np.linalg.norm(world - world[canonical], axis=-1).mean(0)  # [K]
+    base = min(np.unique(groups), key=lambda g: np.average(disp[groups == g], weights=weights[groups == g]))
+    members = np.nonzero(groups == base)[0]
+    if len(members) >= 3:
+        B = np.stack([kabsch(world[canonical, members], world[t, members]) for t in range(T)])
+    else:
+        a = members[int(np.argmin(disp[members]))]
+        B = poses[:, a] @ np.linalg.inv(poses[canonical, a])
+    tracks = np.einsum("tij,tkj->tki", np.linalg.inv(B), np.concatenate([world, np.ones((T, K, 1))], -1))[..., :3]  # base frame
+
+    labels = np.zeros(K, dtype=np.int64)
+    joints = []
+    for g in np.unique(groups):
+        if g == base:
+            continue
+        ks = np.nonzero(groups == g)[0]
+        spread = np.linalg.svd(tracks[canonical, ks] - tracks[canonical, ks].mean(0), compute_uv=False)
+        if len(ks) >= 3 and spread[1] > COLLINEAR * spread[0]:
+            joint = fit_joint(np.stack([kabsch(tracks[canonical, ks], tracks[t, ks]) for t in range(T)]))
+        else:  # a turn about the line through collinear centres does not show in them
+            joint = _average([fit_point_joint(tracks[:, k]) for k in ks])
+        joint.child = [int(k) for k in ks]
+        joints.append(joint)
+        labels[ks] = len(joints)
     return labels, 0, joints
 
 

@@ -7,9 +7,10 @@ fit() trains (resuming from the work folder's checkpoint, or loading a finished 
 configuration), then writes the run outputs. Tracking binds each canonical query point to a
 primitive (`method.binding=silhouette`, the default: the nearest among those whose motion keeps the
 point inside (nearly) the most training masks; `nearest`: the paper's nearest primitive) and moves it with the
-rigid motion of that primitive's part (`method.motion=part`, the default: primitives grouped by the joint
-their centres follow, dynprim_bench.articulation) or of the primitive itself (`motion=primitive`, the
-paper's); meshes are the union of the primitive meshes; renders are the Gaussians.
+rigid motion of that primitive's part (`method.motion=part`, the default: primitives whose centres keep
+their mutual distances form one part, dynprim_bench.articulation.articulate_centres) or of the primitive
+itself (`motion=primitive`, the paper's); meshes are the union of the primitive meshes; renders are the
+Gaussians.
 """
 from __future__ import annotations
 
@@ -199,8 +200,9 @@ class DPrismMethod(Method):
 
     @torch.no_grad()
     def _parts(self, times, canonical_time: float):
-        """Primitives grouped by rigid relative motion, the group that moves least as the base, a
-        joint fitted per other group (dynprim_bench.articulation), computed once per time grid.
+        """Primitives grouped by rigid relative motion of their centres, the group that moves least
+        as the base, a joint fitted per other group (articulation.articulate_centres), computed once
+        per time grid.
         Returns (labels [K] with -1 for primitives that do not answer, joints with `child` =
         primitive indices)."""
         from dynprim_bench import articulation
@@ -213,7 +215,7 @@ class DPrismMethod(Method):
             c = int(np.argmin(np.abs(times - canonical_time)))
             volumes = self.model.prims.volume().numpy()[alive]
             # a learned primitive's orientation is loosely pinned by its images, its centre well:
-            # joints come from centre tracks (use_rotations=False)
+            # parts and joints come from centre tracks (use_rotations=False)
             labels, _, joints = articulation.articulate(poses, poses[c, :, :3, 3], c, volumes, use_rotations=False)
             full = np.full(len(self.alive), -1)
             full[alive] = labels

@@ -97,7 +97,7 @@ def main(argv=None) -> int:
     p.add_argument("--run", type=Path, required=True, help="a D-Prism run folder (primitives.json, meshes/)")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--name", default=None)
-    p.add_argument("--tol", type=float, default=0.03, help="base tolerance: members moving less relative to it, scene units")
+    p.add_argument("--tol", type=float, default=0.03, help="rigid-group tolerance: mean change of distance between primitive centres, scene units")
     args = p.parse_args(argv)
     try:
         rec = Reconstruction.from_run(args.run, args.tol)

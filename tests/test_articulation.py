@@ -152,3 +152,59 @@ def test_edit_cli_names_a_missing_joint(tiny_door, tmp_path, capsys):
     run = _fake_run(load_sequence(tiny_door), tmp_path / "run")
     assert edit.main(["--run", str(run), "--out", str(tmp_path / "x"), "--joint", "3"]) == 2
     assert "has 1 joints (0-0), no joint 3" in capsys.readouterr().err
+
+
+def test_distance_change_by_hand():
+    # point 1 moves 0.3 away from point 0 at the second of two frames; point 2 stays 1.0 from both
+    tracks = np.array([[[0, 0, 0], [1.0, 0, 0], [0, 1.0, 0]], [[0, 0, 0], [1.3, 0, 0], [0, 1.0, 0]]])
+    change = art.distance_change(tracks)
+    assert change[0, 1] == pytest.approx(0.15) and change[0, 2] == 0.0  # |0.3| / 2 frames, rigid pair
+    assert change[1, 2] == pytest.approx((np.hypot(1.3, 1.0) - np.sqrt(2)) / 2)
+    np.testing.assert_allclose(change, change.T)
+
+
+def _noisy_door(seed=0):
+    """A frame of 8 primitives and a leaf of 8 turning 100 degrees about a z hinge through
+    (-0.25, 0, 0); every primitive's orientation jitters by ~6 degrees and its centre by 3 mm, as
+    learned primitives do."""
+    rng = np.random.default_rng(seed)
+    angles = np.radians(100) * np.sin(np.pi * TIMES)
+    frame = np.c_[rng.uniform(-0.31, 0.31, 8), rng.uniform(-0.05, 0.05, 8), rng.choice([-0.5, 0.5], 8)]
+    leaf = np.c_[rng.uniform(-0.2, 0.25, 8), rng.uniform(-0.02, 0.02, 8), rng.uniform(-0.45, 0.45, 8)]
+    hinge = np.array([-0.25, 0.0, 0.0])
+    poses = np.zeros((len(TIMES), 16, 4, 4))
+    for i, a in enumerate(angles):
+        H = Rotation.from_rotvec([0, 0, a]).as_matrix()
+        for k, c in enumerate(np.r_[frame, leaf]):
+            centre = c if k < 8 else H @ (c - hinge) + hinge
+            jitter = Rotation.from_rotvec(rng.normal(0, 0.1, 3)).as_matrix()
+            poses[i, k] = _pose((H if k >= 8 else np.eye(3)) @ jitter, centre + rng.normal(0, 0.003, 3))
+    return poses, angles, hinge
+
+
+def test_learned_primitives_with_jittering_orientations_give_one_door_joint():
+    poses, angles, hinge = _noisy_door()
+    labels, base, joints = art.articulate(poses, poses[0, :, :3, 3], 0, use_rotations=False)
+    assert (labels[:8] == base).all() and len(joints) == 1 and sorted(joints[0].child) == list(range(8, 16))
+    j = joints[0]
+    assert j.type == "revolute" and art.axis_angle_error_deg(j.axis, np.array([0, 0, 1.0])) < 2.0
+    assert art.line_distance(j.origin, j.axis, hinge, np.array([0, 0, 1.0])) < 0.01
+    assert art.joint_state_error(j, art.Joint("revolute", np.array([0, 0, 1.0]), hinge, angles)) < 1.0  # degrees
+
+
+def test_collinear_members_take_their_joint_from_the_centre_arcs():
+    """Three primitives on a line (a thin temple, centres jittering by 3 mm) folding 90 degrees
+    about a z axis through the origin: the per-frame rigid fit of near-collinear centres turns
+    about their line with the jitter; the averaged arcs give the fold."""
+    rng = np.random.default_rng(0)
+    angles = np.radians(90) * TIMES
+    line = np.array([[0.3, 0, 0.0], [0.5, 0, 0.0], [0.7, 0, 0.0]])
+    base = np.array([[0, 0.1, 0.2], [0, -0.1, 0.2], [0, 0.0, -0.2]])
+    poses = np.zeros((len(TIMES), 6, 4, 4))
+    for i, a in enumerate(angles):
+        R = Rotation.from_rotvec([0, 0, a]).as_matrix()
+        poses[i] = [_pose(t=c) for c in base] + [_pose(R, R @ c + rng.normal(0, 0.003, 3)) for c in line]
+    labels, b, joints = art.articulate(poses, poses[0, :, :3, 3], 0, use_rotations=False)
+    assert len(joints) == 1 and sorted(joints[0].child) == [3, 4, 5]
+    assert art.axis_angle_error_deg(joints[0].axis, np.array([0, 0, 1.0])) < 2.0
+    np.testing.assert_allclose(joints[0].values, angles, atol=np.radians(2))
