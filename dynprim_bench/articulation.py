@@ -18,6 +18,10 @@ from scipy.spatial.transform import Rotation
 REVOLUTE_MIN_ANGLE = np.radians(2.0)  # below this largest rotation a joint is not revolute
 PRISMATIC_MIN_TRAVEL = 0.01  # scene units: below this largest translation (and no rotation) it is fixed
 COLLINEAR = 0.1  # centres whose second principal spread is under this share of the first lie on a line
+# Learned primitives: cut of the rigid-cluster tree (mean change of centre distances, scene units).
+# 0.03 joined a chair's seat with two front-leg primitives (delta_0.10 0.904 -> 0.805); 0.01 left a
+# tracked door's frame in 8 groups (docs/2026-12-20c-parts-from-centre-distances.md).
+CENTRE_TOL = 0.02
 
 
 @dataclass
@@ -69,7 +73,7 @@ def distance_change(tracks: np.ndarray, canonical: int = 0) -> np.ndarray:
     return np.abs(d - d[canonical:canonical + 1]).mean(0)
 
 
-def rigid_clusters(tracks: np.ndarray, canonical: int = 0, tol: float = 0.03) -> np.ndarray:
+def rigid_clusters(tracks: np.ndarray, canonical: int = 0, tol: float = CENTRE_TOL) -> np.ndarray:
     """Labels [K] (0, 1, ...) of members whose centre tracks [T, K, 3] keep their mutual distances:
     average-linkage clusters of distance_change cut at `tol` (scene units). Average linkage, not
     "any pair within tol": a member on a hinge's axis keeps its distance to both sides and would
@@ -194,7 +198,7 @@ def joint_distance(a: Joint, b: Joint) -> float:
 
 
 def articulate(poses: np.ndarray, centres: np.ndarray, canonical: int = 0, weights: np.ndarray | None = None,
-               tol: float = 0.03, use_rotations: bool = True) -> tuple[np.ndarray, int, list[Joint]]:
+               tol: float | None = None, use_rotations: bool = True) -> tuple[np.ndarray, int, list[Joint]]:
     """Parts and joints from member poses [T, K, 4, 4] (GT parts, or with use_rotations=False a
     reconstruction's primitives); centres [K, 3] world points at the canonical frame. Returns (labels
     [K], base label, joints with `child` = member indices); values run from the canonical frame.
@@ -205,12 +209,14 @@ def articulate(poses: np.ndarray, centres: np.ndarray, canonical: int = 0, weigh
     average linkage, cut at 1) form one part, and one joint is fitted to all their motions together.
 
     use_rotations=False (learned primitives, whose orientations the images pin only loosely; see
-    articulate_centres): the same from the members' centre tracks alone."""
+    articulate_centres): the same from the members' centre tracks alone. `tol` defaults to 0.03
+    with rotations, CENTRE_TOL without."""
     from scipy.cluster.hierarchy import fcluster, linkage
     from scipy.spatial.distance import squareform
 
     if not use_rotations:
-        return articulate_centres(poses, centres, canonical, weights, tol)
+        return articulate_centres(poses, centres, canonical, weights, CENTRE_TOL if tol is None else tol)
+    tol = 0.03 if tol is None else tol
     K = poses.shape[1]
     weights = np.ones(K) if weights is None else np.asarray(weights, dtype=np.float64)
     disp = np.linalg.norm(poses[:, :, :3, 3] - poses[canonical:canonical + 1, :, :3, 3], axis=-1).mean(0)
@@ -240,7 +246,7 @@ def articulate(poses: np.ndarray, centres: np.ndarray, canonical: int = 0, weigh
 
 
 def articulate_centres(poses: np.ndarray, centres: np.ndarray, canonical: int = 0, weights: np.ndarray | None = None,
-                       tol: float = 0.03) -> tuple[np.ndarray, int, list[Joint]]:
+                       tol: float = CENTRE_TOL) -> tuple[np.ndarray, int, list[Joint]]:
     """articulate() for learned primitives, from their centre tracks x_k(t) = P_k(t) P_k(c)^-1 centres_k:
     1. rigid groups: rigid_clusters of the tracks (members keeping their mutual distances within
        `tol` on average over time);

@@ -39,7 +39,7 @@ class Reconstruction:
     joints: list  # articulation.Joint, child = primitive indices
 
     @classmethod
-    def from_run(cls, run_dir: Path, tol: float = 0.03) -> "Reconstruction":
+    def from_run(cls, run_dir: Path, tol: float = articulation.CENTRE_TOL) -> "Reconstruction":
         prims = dprism_primitives(run_dir)
         table = json.loads((Path(run_dir) / "primitives.json").read_text())
         times = np.array([f["time"] for f in table["frames"]])
@@ -97,7 +97,7 @@ def main(argv=None) -> int:
     p.add_argument("--run", type=Path, required=True, help="a D-Prism run folder (primitives.json, meshes/)")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--name", default=None)
-    p.add_argument("--tol", type=float, default=0.03, help="rigid-group tolerance: mean change of distance between primitive centres, scene units")
+    p.add_argument("--tol", type=float, default=articulation.CENTRE_TOL, help="rigid-group tolerance: mean change of distance between primitive centres, scene units")
     args = p.parse_args(argv)
     try:
         rec = Reconstruction.from_run(args.run, args.tol)
