@@ -58,9 +58,10 @@ def _show(value) -> str:
 
 def config_differences(record: dict, reference: dict) -> list[str]:
     """`key=value (reference's value)` for every setting of the method's own configuration in which
-    `record` differs from `reference`, sorted by key."""
+    `record` differs from `reference`, sorted by key. Settings only one record has are left out: the
+    other was written before the option existed."""
     a, b = _settings(record), _settings(reference)
-    return [f"{k}={_show(a.get(k))} ({_show(b.get(k))})" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+    return [f"{k}={_show(a[k])} ({_show(b[k])})" for k in sorted(set(a) & set(b)) if a[k] != b[k]]
 
 
 def stale_note(records: list[dict], regime: str, method: str = "dprism") -> str:

@@ -54,7 +54,8 @@ def test_orbit_rows_have_no_paper_column_and_missing_values_are_dashes(results):
 def test_an_orbit_run_trained_otherwise_than_the_hemisphere_run_is_named(results):
     hemi = results / "dprism" / "door" / "metrics.json"
     record = json.loads(hemi.read_text())
-    record["method_info"]["config"] = {"train": {"main_iters": 6000, "lr_opacity_scale": 1 / 15}, "model": {"n_gs": 120}}
+    # track_iters: an option the older orbit record predates, not a difference
+    record["method_info"]["config"] = {"train": {"main_iters": 6000, "lr_opacity_scale": 1 / 15, "track_iters": 0}, "model": {"n_gs": 120}}
     hemi.write_text(json.dumps(record))
     _record(results, "dprism", {"EPE": 0.124}, regime="orbit",
             method_info={"config": {"train": {"main_iters": 4000, "lr_opacity_scale": 0.1}, "model": {"n_gs": 120}}})
