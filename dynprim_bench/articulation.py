@@ -279,8 +279,7 @@ def articulate_centres(poses: np.ndarray, centres: np.ndarray, canonical: int = 
         if g == base:
             continue
         ks = np.nonzero(groups == g)[0]
-        spread = np.linalg.svd(tracks[canonical, ks] - tracks[canonical, ks].mean(0), compute_uv=False)
-        if len(ks) >= 3 and spread[1] > COLLINEAR * spread[0]:
+        if _rigid_fit_defined(tracks[canonical, ks]):
             joint = fit_joint(np.stack([kabsch(tracks[canonical, ks], tracks[t, ks]) for t in range(T)]))
         else:  # a turn about the line through collinear centres does not show in them
             joint = _average([fit_point_joint(tracks[:, k]) for k in ks])
@@ -288,6 +287,15 @@ def articulate_centres(poses: np.ndarray, centres: np.ndarray, canonical: int = 
         joints.append(joint)
         labels[ks] = len(joints)
     return labels, 0, joints
+
+
+def _rigid_fit_defined(points: np.ndarray) -> bool:
+    """Whether a rigid fit (kabsch) to points [N, 3] is pinned down: three or more that are not on
+    a line (a turn about the line through collinear points does not show in them)."""
+    if len(points) < 3:
+        return False
+    spread = np.linalg.svd(points - points.mean(0), compute_uv=False)
+    return bool(spread[1] > COLLINEAR * spread[0])
 
 
 def _average(joints: list[Joint]) -> Joint:
