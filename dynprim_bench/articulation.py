@@ -11,8 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial.transform import Rotation
 
 REVOLUTE_MIN_ANGLE = np.radians(2.0)  # below this largest rotation a joint is not revolute
@@ -87,13 +85,12 @@ def rigid_clusters(tracks: np.ndarray, canonical: int = 0, tol: float = CENTRE_T
     return fcluster(linkage(squareform(change, checks=False), "average"), tol, "distance") - 1
 
 
-def base_group(poses: np.ndarray, labels: np.ndarray, weights: np.ndarray | None = None) -> int:
-    """The group that moves least in the world (mean displacement of its members' origins over
-    time, weighted by `weights` [K], e.g. volumes): the static base."""
-    weights = np.ones(poses.shape[1]) if weights is None else np.asarray(weights, dtype=np.float64)
-    disp = np.linalg.norm(poses[:, :, :3, 3] - poses[:1, :, :3, 3], axis=-1).mean(0)  # [K]
+def base_group(displacement: np.ndarray, labels: np.ndarray, weights: np.ndarray) -> int:
+    """The group (labels [K]) whose members move least in the world: lowest mean of
+    `displacement` [K] (each member's mean distance from its canonical position) weighted by
+    `weights` [K], e.g. volumes. The static base."""
     groups = np.unique(labels)
-    score = [np.average(disp[labels == g], weights=weights[labels == g]) for g in groups]
+    score = [np.average(displacement[labels == g], weights=weights[labels == g]) for g in groups]
     return int(groups[int(np.argmin(score))])
 
 
@@ -250,8 +247,8 @@ def articulate_centres(poses: np.ndarray, centres: np.ndarray, canonical: int = 
     """articulate() for learned primitives, from their centre tracks x_k(t) = P_k(t) P_k(c)^-1 centres_k:
     1. rigid groups: rigid_clusters of the tracks (members keeping their mutual distances within
        `tol` on average over time);
-    2. the base: the group whose members move least in the world (mean displacement weighted by
-       `weights`, e.g. volumes); its motion per frame is the rigid fit (kabsch) of its members'
+    2. the base: base_group (the group whose members move least in the world, `weights` e.g.
+       volumes); its motion per frame is the rigid fit (kabsch) of its members'
        tracks (with fewer than three members: its least-moving member's pose);
     3. a joint per other group, fitted to the per-frame rigid fit of its members' tracks in the
        base's frame (fit_joint; fewer than three members, or members on a line, as a thin temple's
@@ -264,7 +261,7 @@ def articulate_centres(poses: np.ndarray, centres: np.ndarray, canonical: int = 
     world = np.einsum("tkij,kj->tki", poses @ np.linalg.inv(poses[canonical])[None], homog)[..., :3]  # [T, K, 3]
     groups = rigid_clusters(world, canonical, tol)
     disp = np.linalg.norm(world - world[canonical], axis=-1).mean(0)  # [K]
-    base = min(np.unique(groups), key=lambda g: np.average(disp[groups == g], weights=weights[groups == g]))
+    base = base_group(disp, groups, weights)
     members = np.nonzero(groups == base)[0]
     if len(members) >= 3:
         B = np.stack([kabsch(world[canonical, members], world[t, members]) for t in range(T)])
