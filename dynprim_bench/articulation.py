@@ -322,6 +322,31 @@ def line_distance(p1: np.ndarray, u1: np.ndarray, p2: np.ndarray, u2: np.ndarray
     return float(abs(d @ n) / np.linalg.norm(n))
 
 
+def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
+    """|a & b| / |a | b| of two boolean masks (0 when both are empty)."""
+    return float((a & b).sum() / max((a | b).sum(), 1))
+
+
+def match_joint(gt_child: np.ndarray, gt_children: list, pred_children: list) -> tuple[int, float, bool] | None:
+    """The predicted joint that stands for a GT joint, from boolean point masks: (index, IoU,
+    swapped), or None when nothing overlaps. Direct: IoU of the two moving sides. Swapped: the
+    prediction took the GT joint's moving part as its still base and moves the GT base instead (an
+    object whose parts all move in the world, like pliers, has no preferred base); its IoU is
+    min(IoU(pred base, GT child), IoU(pred child, GT base)), where a base is the points in no
+    joint's child. The swapped joint's motion is the inverse: same axis line, values negated. The
+    direct match wins ties."""
+    if not pred_children:
+        return None
+    gt_base = ~np.any(gt_children, axis=0)
+    pred_base = ~np.any(pred_children, axis=0)
+    direct = [mask_iou(gt_child, p) for p in pred_children]
+    swapped = [min(mask_iou(pred_base, gt_child), mask_iou(p, gt_base)) for p in pred_children]
+    i, k = int(np.argmax(direct)), int(np.argmax(swapped))
+    if swapped[k] > direct[i]:
+        return k, swapped[k], True
+    return (i, direct[i], False) if direct[i] > 0 else None
+
+
 def joint_state_error(pred: Joint, gt: Joint) -> float:
     """Mean over time of |q_pred(t) - q_gt(t)|, pred's values sign-flipped when its axis points the
     other way; degrees for revolute GT joints, scene units for prismatic ones."""

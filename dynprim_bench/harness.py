@@ -7,7 +7,7 @@ metric reported as not applicable with the reason.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Optional
 
@@ -127,8 +127,10 @@ def gt_joints(seq: Sequence, canonical: int, point_parts: np.ndarray) -> list:
 
 def score_articulation(seq: Sequence, method: Method, cfg: TrackingConfig, result: Result) -> None:
     """Per GT joint, the predicted joint whose moving points overlap its part's most (IoU of the
-    query-point masks): axis angle error, axis line distance (revolute), type match, joint-state
-    error. Metric conventions of PARIS (Liu et al. 2023): "Ang Err", "Pos Err", part motion error."""
+    query-point masks; or, sides swapped, whose still and moving points overlap the GT joint's moving
+    and still ones: articulation.match_joint): axis angle error, axis line distance (revolute), type
+    match, joint-state error. Metric conventions of PARIS (Liu et al. 2023): "Ang Err", "Pos Err",
+    part motion error."""
     from . import articulation
 
     keys = METRIC_GROUPS["articulation"]
@@ -146,13 +148,15 @@ def score_articulation(seq: Sequence, method: Method, cfg: TrackingConfig, resul
         result.not_applicable.update({k: str(exc) for k in keys})
         return
     per_joint = []
-    for g in gt_joints(seq, c, parts):
-        ious = [float((g.child & p.child).sum() / max((g.child | p.child).sum(), 1)) for p in pred]
+    gt = gt_joints(seq, c, parts)
+    for g in gt:
         row = {"gt_type": g.type, "gt_axis": g.axis, "gt_origin": g.origin, "gt_range": g.limits,
                "child_parts": sorted({seq.part_names[int(k)] for k in np.unique(parts[g.child])})}
-        if ious and max(ious) > 0:
-            p = pred[int(np.argmax(ious))]
-            row.update({"iou": max(ious), "type": p.type, "axis": p.axis, "origin": p.origin,
+        match = articulation.match_joint(g.child, [j.child for j in gt], [p.child for p in pred])
+        if match is not None:
+            index, iou, swapped = match
+            p = replace(pred[index], values=-pred[index].values) if swapped else pred[index]
+            row.update({"iou": iou, "swapped": swapped, "type": p.type, "axis": p.axis, "origin": p.origin,
                         "axis_err_deg": articulation.axis_angle_error_deg(p.axis, g.axis) if p.type != "fixed" else None,
                         "pos_err": articulation.line_distance(p.origin, p.axis, g.origin, g.axis)
                         if g.type == "revolute" and p.type == "revolute" else None,

@@ -88,6 +88,43 @@ def test_oracle_scores_zero_and_rigid_has_no_joints(tiny_door):
     assert res.metrics["joint_axis_err_deg"] is None and "gives no joints" in res.not_applicable["joint_axis_err_deg"]
 
 
+def test_match_joint_by_hand():
+    gt_child = np.array([0, 0, 1, 1, 1], bool)  # points 2-4 move; 0-1 are the GT base
+    direct = np.array([0, 0, 1, 1, 0], bool)
+    assert art.match_joint(gt_child, [gt_child], [direct]) == (0, 2 / 3, False)
+    flipped = np.array([1, 1, 0, 0, 0], bool)  # moves the GT base; its own base is points 2-4
+    assert art.match_joint(gt_child, [gt_child], [flipped]) == (0, 1.0, True)
+    # a second predicted joint takes point 4 out of the prediction's base: min(2/3, 1)
+    assert art.match_joint(gt_child, [gt_child], [flipped, np.array([0, 0, 0, 0, 1], bool)]) == (0, 2 / 3, True)
+    assert art.match_joint(gt_child, [gt_child], []) is None
+
+
+def test_a_prediction_with_the_sides_swapped_is_matched_with_negated_values(tiny_door):
+    """The oracle's joints with child and base exchanged (the leaf held still, the frame moving the
+    other way): the same hinge, so every error stays 0 (a child-IoU match finds no overlap here)."""
+    from dynprim_bench.adapters import Method
+
+    seq = load_sequence(tiny_door)
+    oracle = make_method("oracle")
+    oracle.fit(seq, None)
+
+    class Swapped(Method):
+        name = "swapped"
+
+        def joints(self, query, times):
+            out = oracle.joints(query, times)
+            for j in out:
+                j.child, j.values = ~j.child, -j.values
+            return out
+
+    res = evaluate(seq, Swapped(), ["articulation"], progress=False, tracking_cfg=TrackingConfig(n_points=3000),
+                   mesh_cfg=MeshConfig(), render_cfg=RenderConfig(lpips=[]))
+    joint = res.extra["articulation"]["joints"][0]
+    assert joint["swapped"] and joint["iou"] == 1.0
+    assert res.metrics["joint_axis_err_deg"] == pytest.approx(0, abs=1e-6) and res.metrics["joint_pos_err"] == pytest.approx(0, abs=1e-9)
+    assert res.metrics["joint_state_err_deg"] == pytest.approx(0, abs=1e-6)
+
+
 def _fake_run(seq, folder):
     """A D-Prism-style run folder whose 'primitives' are small spheres riding the GT parts: three on
     the door frame, three on the leaf (primitives.json + meshes/, as method/export.py writes them)."""
