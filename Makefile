@@ -37,7 +37,7 @@ $(VENV)/.installed: pyproject.toml
 demo: setup
 	$(BIN)/python -m generators.build --object $(DEMO_OBJECT) --frames 60 --resolution 200 --test-views 6 --out $(DATA)/demo
 	$(BIN)/python -m dynprim_bench.evaluate -m method=static,rigid object=$(DEMO_OBJECT) data_dir=$(DATA)/demo results_dir=results/demo work_dir=runs/demo
-	@# D-Prism on a shorter schedule than preset=cpu's 4,000 main iterations, to keep the demo short
+	@# D-Prism on a shorter schedule than preset=cpu's 6,000 main iterations, to keep the demo short
 	$(BIN)/python -m dynprim_bench.evaluate method=dprism method.train.main_iters=$(DEMO_ITERS) object=$(DEMO_OBJECT) data_dir=$(DATA)/demo results_dir=results/demo work_dir=runs/demo
 	$(BIN)/python -m dynprim_bench.leaderboard results_dir=results/demo
 
