@@ -149,10 +149,11 @@ def score_articulation(seq: Sequence, method: Method, cfg: TrackingConfig, resul
         return
     per_joint = []
     gt = gt_joints(seq, c, parts)
+    gt_children, pred_children = [j.child for j in gt], [p.child for p in pred]
     for g in gt:
         row = {"gt_type": g.type, "gt_axis": g.axis, "gt_origin": g.origin, "gt_range": g.limits,
                "child_parts": sorted({seq.part_names[int(k)] for k in np.unique(parts[g.child])})}
-        match = articulation.match_joint(g.child, [j.child for j in gt], [p.child for p in pred])
+        match = articulation.match_joint(g.child, gt_children, pred_children)
         if match is not None:
             index, iou, swapped = match
             p = replace(pred[index], values=-pred[index].values) if swapped else pred[index]
