@@ -36,16 +36,22 @@ from .train import Trainer
 ALIVE_OPACITY = 0.3  # primitives below the pruning threshold do not take part in the answers
 BINDING_VIEWS = 200  # training views the silhouette binding checks (every n // 200-th: all of a 200-frame build)
 SURFACE_SAMPLES = 4000  # per primitive, for surface distances (median error ~3e-4 scene units)
+# A part whose fitted motion stays under this (RMS, scene units) is held still: the grouping's own
+# noise level (articulation.CENTRE_TOL). The cube's still layers drifted 0.006, the sunglasses'
+# front 0.001 (docs/2026-12-21b-still-parts.md)
+STILL_TOL = 0.02
 
 
 def _section_defaults(cls) -> dict:
     return {f: None for f in cls.__dataclass_fields__}
 
 
-def rigid_parts(tracks: np.ndarray, points: np.ndarray, part: np.ndarray) -> np.ndarray:
+def rigid_parts(tracks: np.ndarray, points: np.ndarray, part: np.ndarray, still_tol: float = 0.0) -> np.ndarray:
     """Tracks [T, N, 3] made rigid per part: the points [N, 3] of part p (part [N]) moved, at every
     frame, by the rigid transform that best maps them onto their tracks (least squares, Kabsch).
-    Parts of fewer than three points keep their tracks."""
+    Parts of fewer than three points keep their tracks. A part whose fitted motion moves its points
+    less than `still_tol` (scene units; RMS over its points, mean over frames) is held still: a
+    motion that small is the primitives' jitter, not the part's."""
     from dynprim_bench.articulation import kabsch
 
     out = tracks.copy()
@@ -56,6 +62,9 @@ def rigid_parts(tracks: np.ndarray, points: np.ndarray, part: np.ndarray) -> np.
         for t in range(len(tracks)):
             M = kabsch(points[idx], tracks[t, idx])
             out[t, idx] = points[idx] @ M[:3, :3].T + M[:3, 3]
+        rms = np.sqrt((np.linalg.norm(out[:, idx] - points[idx], axis=-1) ** 2).mean(1))  # [T]
+        if rms.mean() < still_tol:
+            out[:, idx] = points[idx]
     return out
 
 
@@ -238,7 +247,8 @@ class DPrismMethod(Method):
         """Each point moved with its primitive's rigid motion (`motion=primitive`), or (`motion=part`,
         the default) with its part's: per frame, the rigid fit (Kabsch) of the part's points as their
         primitives move them, parts as in _parts(). A part's primitives move only roughly as one
-        body; the fit gives the part one motion, as the object has."""
+        body; the fit gives the part one motion, as the object has, and a part that moves less than
+        STILL_TOL none."""
         motion = self._tracking_options()[2]
         owner = self._owner(query)
         poses = self._poses(times)
@@ -249,7 +259,7 @@ class DPrismMethod(Method):
             idx = np.nonzero(owner == k)[0]
             out[:, idx] = np.einsum("tij,nj->tni", rel[:, :3, :3], query.points[idx]) + rel[:, None, :3, 3]
         if motion == "part":
-            out = rigid_parts(out, query.points, self._parts(times, query.canonical_time)[0][owner])
+            out = rigid_parts(out, query.points, self._parts(times, query.canonical_time)[0][owner], STILL_TOL)
         return out
 
     def meshes(self, times):

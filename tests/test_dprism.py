@@ -479,6 +479,19 @@ def test_rigid_parts_gives_each_part_its_least_squares_rigid_motion():
     np.testing.assert_allclose(rigid_parts(rigid, points, part), rigid, atol=1e-12)  # rigid tracks stay as they are
 
 
+def test_rigid_parts_holds_a_part_that_only_jitters_still():
+    from method.adapter import rigid_parts
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-1, 1, (40, 3))
+    part = np.repeat([0, 1], 20)
+    tracks = np.repeat(points[None], 5, 0) + rng.normal(0, 0.003, (5, 40, 3))  # both parts jitter by ~3 mm
+    tracks[1:, 20:] += [0.05, 0.0, 0.0]  # part 1 also slides 0.05 from t1 on (mean over frames 0.04)
+    out = rigid_parts(tracks, points, part, still_tol=0.02)
+    np.testing.assert_array_equal(out[:, :20], np.repeat(points[None, :20], 5, 0))  # held exactly
+    np.testing.assert_allclose(out[1:, 20:].mean(1) - points[20:].mean(0), [[0.05, 0, 0]] * 4, atol=0.003)  # followed
+    assert not np.array_equal(rigid_parts(tracks, points, part)[:, :20], out[:, :20])  # still_tol 0: the jitter's fit
+
+
 def test_part_motion_moves_the_points_of_a_part_as_one_body():
     from method.adapter import DPrismMethod
     method = DPrismMethod()  # motion=part
