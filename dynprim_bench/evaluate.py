@@ -175,6 +175,21 @@ def versions() -> dict:
     return out
 
 
+def machine() -> dict:
+    """The CPU a record was made on: D-Prism's numbers move with it (float order; AVX-512 or not),
+    so only records of one CPU compare run to run."""
+    info = {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count()}
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return info
+    fields = dict(line.split(":", 1) for line in text.splitlines()[:40] if ":" in line)
+    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    info["cpu"] = fields.get("model name", info["cpu"])
+    info["avx512"] = "avx512f" in fields.get("flags", "").split()
+    return info
+
+
 def resolve_sequences(data_dir: Path, obj: str, camera_path: str = DEFAULT_REGIME) -> list[str]:
     """Sequence folder names under data_dir: an object name in the chosen regime(s) (`door`,
     `door-orbit`), "all" objects, or any folder name as given (`door-orbit`, `partnet_10211`)."""
@@ -261,7 +276,7 @@ def run_one(cfg, method_name: str, obj: str, threads_info: dict | None = None) -
                      "camera_path": seq.regime, "emf": seq.emf},
         "method_info": method.info(), "versions": versions(),
         "seconds": {"fit": round(fit_seconds, 3), **result.seconds},
-        "peak_rss_gib": round(peak_rss_gib(), 3), "threads": threads_info,
+        "peak_rss_gib": round(peak_rss_gib(), 3), "threads": threads_info, "machine": machine(),
     }
     write_json(record, out / "metrics.json", nan_as_null=True)
     if result.per_frame:

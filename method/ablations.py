@@ -45,11 +45,17 @@ TRAILING = ["primitives (K init -> alive)", "cloned / merged away / pruned", "fi
 
 def stale_settings(name: str, record: dict, reference: dict | None) -> list[str]:
     """The settings in which a variant's run differs from its reference (the main run), other than
-    the variant's own overrides: non-empty means the two were trained with different presets."""
+    the variant's own overrides, and the machine where both records name theirs: non-empty means
+    the two were trained with different presets or on different CPUs."""
     if reference is None:
         return []
     own = {o.split("=", 1)[0].removeprefix("method.") for o in VARIANTS[name][1] if o.startswith("method.")}
-    return [d for d in config_differences(record, reference) if d.split("=", 1)[0] not in own]
+    stale = [d for d in config_differences(record, reference) if d.split("=", 1)[0] not in own]
+    # D-Prism's single-seed numbers move with the CPU (float order), so a variant pairs only with a
+    # main run of the same machine; records written before they named it are taken as they are
+    if record.get("machine") and reference.get("machine") and record["machine"] != reference["machine"]:
+        stale.append(f"machine={record['machine']} ({reference['machine']})")
+    return stale
 
 
 def run_variant(name: str, data_dir: str, results_root: Path, results: Path, work: Path) -> None:

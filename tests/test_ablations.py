@@ -63,3 +63,17 @@ def test_control_counts_come_from_the_record_or_the_run_folders_log(tmp_path):
     assert _control_counts({"run_dir": str(tmp_path)}) == {"cloned": 3, "merged_away": 3, "pruned": 1}
     assert _control_counts({"control": {"cloned": 0, "merged_away": 0, "pruned": 0}, "run_dir": str(tmp_path)})["cloned"] == 0
     assert _control_counts({"run_dir": str(tmp_path / "gone")}) is None
+
+
+def test_a_variant_from_another_cpu_is_not_paired_with_the_main_run():
+    from method.ablations import stale_settings
+
+    config = {"model": {"deform": True}}
+    here = {"cpu": "AMD EPYC", "cores": 2, "avx512": True}
+    main = {"method_info": {"config": config}, "machine": here}
+    variant = {"method_info": {"config": {"model": {"deform": False}}}, "machine": dict(here, avx512=False)}
+    assert stale_settings("deform_off", variant, main) == [
+        "machine={'cpu': 'AMD EPYC', 'cores': 2, 'avx512': False} ({'cpu': 'AMD EPYC', 'cores': 2, 'avx512': True})"]
+    assert stale_settings("deform_off", dict(variant, machine=here), main) == []
+    assert stale_settings("deform_off", {"method_info": {"config": {"model": {"deform": False}}}}, main) == []  # unnamed: as it is
+

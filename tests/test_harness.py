@@ -1,4 +1,5 @@
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -200,6 +201,7 @@ def test_cli_end_to_end_and_leaderboard(tiny_door, tmp_path):
     assert record["metrics"]["EPE"] == 0.0 and record["mesh"]["emd_samples"] == 128
     assert record["config"]["mesh"]["emd_solver"] == "auto" and record["mesh"]["emd_bound"] == 0.0  # oracle: every sample shared
     assert record["versions"]["numpy"] == np.__version__
+    assert record["machine"]["cores"] == os.cpu_count() and record["machine"]["cpu"]  # D-Prism's numbers move with the CPU
     assert (results / "oracle" / "door" / "per_frame.csv").read_text().startswith("frame,time,EPE")
     assert (results / "oracle" / "door" / "per_frame.png").stat().st_size > 1000
     assert (results / "oracle" / "door" / "plan_view.png").stat().st_size > 1000  # oracle gives meshes
