@@ -20,6 +20,10 @@ def test_ablation_table_puts_our_runs_beside_the_paper(tmp_path):
     assert "| 0.2 |" in deform_off and "| n/a |" in deform_off and "EPE 0.177" in deform_off
     assert "| w/o clone (`method.control.clone=false`) | not run" in text
     assert "| ? | 12 | ? |" in deform_on  # control counts and thread count unknown in this record; fit seconds
+    record = json.loads((tmp_path / "dprism" / "rubiks_cube" / "metrics.json").read_text())
+    record["method_info"]["train"] = {"seconds": 480.0}  # scored again from a finished run: fit is the load time
+    (tmp_path / "dprism" / "rubiks_cube" / "metrics.json").write_text(json.dumps(record))
+    assert "| ? | 480 | ? |" in table(tmp_path, tmp_path / "ablations")
 
 
 def _run(path, config):
