@@ -80,4 +80,3 @@ def test_a_variant_from_another_cpu_is_not_paired_with_the_main_run():
         "machine={'cpu': 'AMD EPYC', 'cores': 2, 'avx512': False} ({'cpu': 'AMD EPYC', 'cores': 2, 'avx512': True})"]
     assert stale_settings("deform_off", dict(variant, machine=here), main) == []
     assert stale_settings("deform_off", {"method_info": {"config": {"model": {"deform": False}}}}, main) == []  # unnamed: as it is
-
