@@ -21,6 +21,7 @@ import torch
 from torch.nn import functional as F
 
 from dynprim_bench.adapters import Method, TrackQuery
+from dynprim_bench.articulation import CENTRE_TOL
 from dynprim_bench.errors import BenchmarkError
 
 from . import binding, export
@@ -37,9 +38,9 @@ ALIVE_OPACITY = 0.3  # primitives below the pruning threshold do not take part i
 BINDING_VIEWS = 200  # training views the silhouette binding checks (every n // 200-th: all of a 200-frame build)
 SURFACE_SAMPLES = 4000  # per primitive, for surface distances (median error ~3e-4 scene units)
 # A part whose fitted motion stays under this (RMS, scene units) is held still: the grouping's own
-# noise level (articulation.CENTRE_TOL). The cube's still layers drifted 0.006, the sunglasses'
-# front 0.001 (docs/2026-12-21b-still-parts.md)
-STILL_TOL = 0.02
+# noise level. The cube's still layers drifted 0.006, the sunglasses' front 0.001
+# (docs/2026-12-21b-still-parts.md)
+STILL_TOL = CENTRE_TOL
 
 
 def _section_defaults(cls) -> dict:
