@@ -37,14 +37,19 @@ def _by_key(records: list[dict]) -> dict[tuple[str, str, str], dict]:
     return {(r["method"], r["object"], r.get("camera_path", "orbit")): r for r in records}
 
 
+def train_seconds(record: dict) -> float | None:
+    """The training's own seconds (method_info.train.seconds), None where the record has none. A
+    record scored again from a finished run holds only the load time as its fit seconds."""
+    return ((record.get("method_info") or {}).get("train") or {}).get("seconds")
+
+
 def _minutes(record: dict) -> str:
     """'train / train + scoring' minutes of a run, from what its record says it spent."""
-    train = (record.get("method_info") or {}).get("train") or {}
-    seconds = record.get("seconds") or {}
-    if "seconds" not in train:
+    train = train_seconds(record)
+    if train is None:
         return "–"
-    scoring = sum(v for k, v in seconds.items() if k != "fit")
-    return f"{train['seconds'] / 60:.1f} / {(train['seconds'] + scoring) / 60:.1f}"
+    scoring = sum(v for k, v in (record.get("seconds") or {}).items() if k != "fit")
+    return f"{train / 60:.1f} / {(train + scoring) / 60:.1f}"
 
 
 def _settings(record: dict) -> dict:

@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 
 from dynprim_bench.io import write_text
-from dynprim_bench.summary import config_differences
+from dynprim_bench.summary import config_differences, train_seconds
 from .control import operation_counts
 
 DEFORM_OBJECT, CLONE_OBJECT, MERGE_OBJECT = "rubiks_cube", "sunglasses", "rubiks_cube"
@@ -90,13 +90,7 @@ def _row(label: str, rec: dict | None, paper: dict | None = None) -> str:
     ops = _control_counts(info)
     ops = " / ".join(str(ops[k]) for k in ("cloned", "merged_away", "pruned")) if ops else "?"
     return (f"| {label} | " + " | ".join(cells)
-            + f" | {counts} | {ops} | {_train_seconds(rec):.0f} | {threads} | {paper_cells} |")
-
-
-def _train_seconds(rec: dict) -> float:
-    """The training's own seconds; a record scored again from a finished run holds only the load
-    time as its fit seconds."""
-    return (rec.get("method_info", {}).get("train") or {}).get("seconds") or rec["seconds"]["fit"]
+            + f" | {counts} | {ops} | {train_seconds(rec) or rec['seconds']['fit']:.0f} | {threads} | {paper_cells} |")
 
 
 def _control_counts(info: dict) -> dict | None:
