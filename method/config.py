@@ -81,6 +81,9 @@ class TrainConfig:
     # frame's primitive poses are tracked in time order, track_iters iterations per frame, and the
     # deformation network is fitted to them before the main stage (method/track.py; ours).
     track_iters: int = 0
+    # > 0: the warm-up sees only frames with t <= track_still, and the main stage's frames t <= a
+    # bound that grows linearly from track_still to 1 over this fraction of the main stage (ours).
+    grow_window: float = 0.0
     track_still: float = 0.1
     track_lr: float = 2e-3  # Adam lr of each frame's translation step (scene units)
     track_lr_rotation: float = 1e-2  # ... and of its rotation vector (radians)
@@ -130,7 +133,7 @@ class DPrismConfig:
 
 def preset(name: str, object_name: str | None = None) -> DPrismConfig:
     """`paper`: the paper's schedule and per-object K / N_gs / s_scene. `cpu`: the same model at
-    low resolution with few Gaussians and 6,500 iterations (7-10 min of training per object on 2
+    low resolution with few Gaussians and 8,100 iterations (10-12 min of training per object on 2
     cores; 6,000 main iterations: on the paper regime's door 1,300 left the leaf's motion half
     learned, delta_0.10 0.66 -> 0.84 with the oracle-binding ceiling 0.76 -> 1.00,
     docs/2026-12-15-dprism-paper-regime.md; 4,000 -> 6,000 with the slower opacity rate below: door
@@ -143,18 +146,27 @@ def preset(name: str, object_name: str | None = None) -> DPrismConfig:
         # At most CPU_MAX_START primitives to start: the pliers' and chair's 50 clone to ~42 and
         # double the step time; from 25 the chair scored better, the pliers about the same
         # (delta_0.10 0.994 vs 0.997; docs/2026-12-16c-binding-tolerance.md).
-        model = ModelConfig(n_primitives=min(K, CPU_MAX_START), n_gs=120, s_scene=s_scene, ico_level=1, sh_degree=1, net_width=128, gs_neighbours="shape")
+        # Primitives start at s_scene 0.1 (not the paper's per-object 0.1-0.4) with no L_vol, whose
+        # price on a thin primitive is more than the mask loss a sunglasses temple is worth at 64 px:
+        # only then does the warm-up's state hold the temples (docs/2026-12-19-thin-parts-and-tracking.md).
+        model = ModelConfig(n_primitives=min(K, CPU_MAX_START), n_gs=120, s_scene=0.1, ico_level=1, sh_degree=1, net_width=128, gs_neighbours="shape")
         # A short schedule needs faster rates; opacities move 15x slower than shapes so that
-        # primitives settle before the mask and parsimony losses fade them, and L_vol acts only
-        # during the warm-up ("early in optimisation").
-        train = TrainConfig(resolution=64, crop=1.2, warmup_iters=400, main_iters=6_000, refine_iters=100,
+        # primitives settle before the mask and parsimony losses fade them. The warm-up fits the
+        # frames with t <= 0.05, and the main stage's frames widen from there to all of them over
+        # its first 60 %, so each new frame starts near one already fitted (sunglasses delta_0.10
+        # 0.835 -> 0.94; L_trans, which held primitives still early, is not needed then;
+        # docs/2026-12-22-a-growing-time-window.md).
+        train = TrainConfig(resolution=64, crop=1.2, warmup_iters=2_000, main_iters=6_000, refine_iters=100,
                             lr_primitive=5e-3, lr_opacity_scale=OPACITY_LR_SCALE, lr_deform=1e-3, lr_sh=1e-2, lr_gaussian=1e-2,
-                            refine_lr_scale=0.1, control_every=250, ckpt_every=250, log_every=25, backend="auto")
-        loss = LossConfig(over_points=32, vol_until=0.0, range=1.0)
+                            refine_lr_scale=0.1, control_every=250, ckpt_every=250, log_every=25, backend="auto",
+                            track_still=0.05, grow_window=0.6)
+        loss = LossConfig(over_points=32, vol=0.0, vol_until=0.0, trans=0.0, range=1.0)
         # The paper's tau_g = 4e-5 is on 3DGS screen-space gradients at 800 px; the clone rule here
         # sees world-space centre gradients of a 64 px loss, whose median is ~2e-3 on the door:
         # 0.02 lets about one primitive in twenty qualify at a control step (0.005: 18 of 20).
-        control = ControlConfig(tau_g=0.02, overlap_times=8, overlap_points=128)
+        # No pruning: the volume-jump rule removed the 17 thin primitives of the sunglasses at
+        # iteration 1,150 (docs/2026-12-19-thin-parts-and-tracking.md).
+        control = ControlConfig(tau_g=0.02, overlap_times=8, overlap_points=128, prune=False)
         return DPrismConfig("cpu", model, loss, train, control)
     raise ValueError(f"unknown preset {name!r} (paper or cpu)")
 

@@ -154,12 +154,22 @@ class Trainer:
                 L["back"] = cfg.loss.back * losses.loss_back(posed.dT.detach(), back)
         return L
 
-    def sample_frame(self) -> int:
+    def time_bound(self) -> float:
+        """The latest training time a frame may be drawn from now (1: every frame)."""
         t = self.cfg.train
-        if t.track_iters > 0 and self.stage() == "warmup":  # the canonical state is the start's
-            still = np.flatnonzero(np.asarray(self.data.times) <= t.track_still)
-            if len(still):
-                return int(still[self.rng.integers(len(still))])
+        if self.stage() == "warmup" and (t.track_iters > 0 or t.grow_window > 0):  # the canonical state is the start's
+            return t.track_still
+        if self.stage() == "main" and t.grow_window > 0:
+            progress = (self.iteration - t.warmup_iters) / max(t.main_iters * t.grow_window, 1)
+            return t.track_still + (1.0 - t.track_still) * min(progress, 1.0)
+        return 1.0
+
+    def sample_frame(self) -> int:
+        bound = self.time_bound()
+        if bound < 1.0:
+            allowed = np.flatnonzero(np.asarray(self.data.times) <= bound)
+            if len(allowed):
+                return int(allowed[self.rng.integers(len(allowed))])
         return int(self.rng.integers(len(self.data.times)))
 
     def _tracking_due(self) -> bool:

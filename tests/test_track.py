@@ -39,7 +39,10 @@ def test_rigidity_is_zero_for_a_rigid_motion_and_the_moved_distance_for_one_move
 
 
 def test_tracking_recovers_a_translation_from_the_models_own_renders(tiny_door, tmp_path):
-    tr = tiny_trainer(tiny_door, tmp_path / "run", (0, 0, 0), track_iters=40, track_lr=5e-3, track_window=0, track_rigid=0.0)
+    # Primitives of the paper's door size (s_scene 0.2), for which the tolerances below were set; the
+    # preset's thinner ones (0.1) fill fewer of the 32 px pixels: rotation error 0.11 there
+    tr = tiny_trainer(tiny_door, tmp_path / "run", (0, 0, 0), model={"s_scene": 0.2}, track_iters=40, track_lr=5e-3,
+                      track_window=0, track_rigid=0.0)
     model, data = tr.model, tr.data
     shift = torch.tensor([0.06, 0.0, -0.04])
     with torch.no_grad():
@@ -117,3 +120,20 @@ def test_after_tracking_the_main_stage_keeps_the_canonical_poses_the_network_was
     plain = tiny_trainer(tiny_door, tmp_path / "plain", (3, 4, 0))
     plain.run()
     assert "pose" in {g["name"] for g in plain.optimizer.param_groups}
+
+
+def test_a_growing_window_warms_up_on_the_start_and_widens_to_every_frame_over_its_share_of_the_main_stage(tiny_door, tmp_path):
+    tr = tiny_trainer(tiny_door, tmp_path / "run", (4, 10, 0), grow_window=0.5, track_still=0.2)
+    times = np.asarray(tr.data.times)
+    bounds = {}
+    for it in (0, 3, 4, 6, 9, 14):
+        tr.iteration = it
+        bounds[it] = tr.time_bound()
+        assert all(times[tr.sample_frame()] <= bounds[it] + 1e-9 for _ in range(50))
+    assert bounds[0] == bounds[3] == bounds[4] == 0.2  # the warm-up and the main stage's start: the start only
+    assert abs(bounds[6] - (0.2 + 0.8 * 2 / 5)) < 1e-9  # 2 of the window's 5 iterations
+    assert bounds[9] == bounds[14] == 1.0
+    tr.iteration = 9
+    assert {tr.sample_frame() for _ in range(200)} == set(range(len(times)))
+    every_frame = tiny_trainer(tiny_door, tmp_path / "plain", (4, 10, 0), track_still=0.2, grow_window=0.0)
+    assert every_frame.time_bound() == 1.0
