@@ -133,7 +133,7 @@ class DPrismConfig:
 
 def preset(name: str, object_name: str | None = None) -> DPrismConfig:
     """`paper`: the paper's schedule and per-object K / N_gs / s_scene. `cpu`: the same model at
-    low resolution with few Gaussians and 8,100 iterations (10-12 min of training per object on 2
+    low resolution with few Gaussians and 8,100 iterations (10-15 min of training per object on 2
     cores; 6,000 main iterations: on the paper regime's door 1,300 left the leaf's motion half
     learned, delta_0.10 0.66 -> 0.84 with the oracle-binding ceiling 0.76 -> 1.00,
     docs/2026-12-15-dprism-paper-regime.md; 4,000 -> 6,000 with the slower opacity rate below: door
