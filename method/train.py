@@ -134,7 +134,7 @@ class Trainer:
              "parsi": cfg.loss.parsi * losses.loss_parsi(m.prims.opacity)}
         if cfg.loss.range > 0:
             L["range"] = cfg.loss.range * losses.loss_range(posed.T, self._box, cfg.loss.range_pad)
-        if stage == "warmup" or (stage == "main" and main_progress < cfg.loss.vol_until):
+        if cfg.loss.vol > 0 and (stage == "warmup" or (stage == "main" and main_progress < cfg.loss.vol_until)):
             L["vol"] = cfg.loss.vol * losses.loss_vol(m.prims.e, m.prims.log_scale.exp())
         if cfg.loss.over > 0:
             L["over"] = cfg.loss.over * losses.loss_over(self._inside_points(posed), posed.T,
@@ -147,7 +147,7 @@ class Trainer:
             rots = torch.stack([m.posed_rotation(o[1]) for o in offs])
             L["smooth"] = cfg.loss.smooth * losses.loss_smooth(dTs, rots)
             # L_trans holds primitives in place early; after tracking it would pull the tracked motion back
-            if stage == "main" and main_progress < cfg.loss.trans_until and cfg.train.track_iters == 0:
+            if cfg.loss.trans > 0 and stage == "main" and main_progress < cfg.loss.trans_until and cfg.train.track_iters == 0:
                 L["trans"] = cfg.loss.trans * losses.loss_trans(posed.dT)
             if m.cfg.deform:
                 back = m.inverse_offset((m.prims.T + posed.dT).detach(), t)

@@ -96,9 +96,11 @@ def test_the_trainer_tracks_once_after_a_warmup_on_the_still_frames_and_resumes_
 
 
 def test_after_tracking_the_main_stage_has_no_l_trans_pulling_the_motion_back(tiny_door, tmp_path):
-    tracked = tiny_trainer(tiny_door, tmp_path / "a", (0, 10, 0), track_iters=1)
-    plain = tiny_trainer(tiny_door, tmp_path / "b", (0, 10, 0))
+    # L_trans at the paper's weight (the cpu preset has it off)
+    tracked = tiny_trainer(tiny_door, tmp_path / "a", (0, 10, 0), loss={"trans": 0.5}, track_iters=1)
+    plain = tiny_trainer(tiny_door, tmp_path / "b", (0, 10, 0), loss={"trans": 0.5})
     assert "trans" not in tracked.losses(0) and "trans" in plain.losses(0)
+    assert "trans" not in tiny_trainer(tiny_door, tmp_path / "c", (0, 10, 0)).losses(0)  # a zero weight skips the term
 
 
 def test_after_tracking_the_main_stage_keeps_the_canonical_poses_the_network_was_fitted_to(tiny_door, tmp_path):
