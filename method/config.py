@@ -77,22 +77,10 @@ class TrainConfig:
     refine_lr_scale: float = 0.01
     control_every: int = 2_000  # adaptive control period (the hook; see method/control.py)
     recycle_every: int = 0  # > 0: every this many main iterations, revive a deformation network whose last layer died (Trainer.recycle; ours)
-    # > 0: after the warm-up (which then sees only frames with t <= track_still), each training
-    # frame's primitive poses are tracked in time order, track_iters iterations per frame, and the
-    # deformation network is fitted to them before the main stage (method/track.py; ours).
-    track_iters: int = 0
     # > 0: the warm-up sees only frames with t <= track_still, and the main stage's frames t <= a
     # bound that grows linearly from track_still to 1 over this fraction of the main stage (ours).
     grow_window: float = 0.0
-    track_still: float = 0.1
-    track_lr: float = 2e-3  # Adam lr of each frame's translation step (scene units)
-    track_lr_rotation: float = 1e-2  # ... and of its rotation vector (radians)
-    track_rigid: float = 0.05  # weight of the local-rigidity term between neighbouring primitives (cube: 0 drifts, 0.2 loses the turn)
-    track_neighbours: int = 6
-    track_window: int = 2  # a frame's pose is fitted to the frames this many steps either side too
-    track_velocity: float = 1.0  # share of the previous frame's step a frame starts from
-    track_fit_iters: int = 1_000  # full-batch Adam steps fitting the network to the tracked poses
-    track_fit_lr: float = 1e-3
+    track_still: float = 0.1  # the start that is taken as still (named when it also started a tracking stage)
     ckpt_every: int = 1_000
     log_every: int = 50
     background: float = 1.0  # white, as the evaluation composites

@@ -34,9 +34,3 @@ def quaternion_to_matrix(q: torch.Tensor) -> torch.Tensor:
                         2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
                         2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1).reshape(q.shape[:-1] + (3, 3))
 
-
-def axis_angle_to_matrix(w: torch.Tensor) -> torch.Tensor:
-    """Rotation vectors [..., 3] (axis x angle, radians) -> [..., 3, 3], exp of the skew matrix."""
-    zero = torch.zeros_like(w[..., 0])
-    skew = torch.stack([zero, -w[..., 2], w[..., 1], w[..., 2], zero, -w[..., 0], -w[..., 1], w[..., 0], zero], -1)
-    return torch.linalg.matrix_exp(skew.reshape(w.shape[:-1] + (3, 3)))

@@ -21,8 +21,7 @@ from .data import TrainingData
 from .deformation import live_unit_masks, recycle_dead_units
 from .model import DPrism
 from .render import resolve_backend
-from .rotation import matrix_to_rotation_6d, rotation_6d_to_matrix
-from .track import fit_network, track_poses
+from .rotation import rotation_6d_to_matrix
 
 CHECKPOINT = "checkpoint.pt"
 # 2: ModelConfig.n_primitives (was K), no model.rotation, loss.rigid or train.curriculum, Adam state
@@ -40,10 +39,18 @@ def load_resizable(module: torch.nn.Module, state: dict) -> None:
     module.load_state_dict(state)
 
 
+# Options removed from the code: (section, the switch, the value at which it was off, the settings
+# that only mattered when it was on). A checkpoint written with the switch off reloads; one trained
+# with it on is refused, its setting named. The tracking stage measured no gain over the growing
+# window (docs/2026-12-22b-the-tracking-stage-leaves.md).
+REMOVED_OPTIONS = [("train", "track_iters", 0, ("track_lr", "track_lr_rotation", "track_rigid", "track_neighbours",
+                                                "track_window", "track_velocity", "track_fit_iters", "track_fit_lr"))]
+
+
 def with_new_defaults(config: dict) -> dict:
     """A checkpoint's config with the options added since it was written set to their dataclass
-    defaults, which are what the code did before each option existed (so an older run of the same
-    configuration still resumes and reloads)."""
+    defaults, which are what the code did before each option existed, and the options removed since
+    dropped where they were off (so an older run of the same configuration still resumes and reloads)."""
     from dataclasses import fields
 
     from .config import ControlConfig, LossConfig, ModelConfig, TrainConfig
@@ -52,6 +59,10 @@ def with_new_defaults(config: dict) -> dict:
     for section, cls in (("model", ModelConfig), ("loss", LossConfig), ("train", TrainConfig), ("control", ControlConfig)):
         if isinstance(out.get(section), dict):
             out[section] = {**{f.name: f.default for f in fields(cls)}, **out[section]}
+    for section, switch, off, dependent in REMOVED_OPTIONS:
+        values = out.get(section)
+        if isinstance(values, dict) and values.get(switch, off) == off:
+            out[section] = {k: v for k, v in values.items() if k != switch and k not in dependent}
     return out
 
 
@@ -80,8 +91,6 @@ class Trainer:
         self._last_centres = None  # rendered Gaussian centres whose gradient the clone rule reads
         self._box = torch.tensor(np.asarray(data.motion_range), dtype=torch.float32)
         self.recycled = 0  # deformation-network units re-initialised (train.recycle_every)
-        self.tracked = False  # the tracking stage (train.track_iters) has run
-        self.track_info: dict = {}
 
     # ----- stages and optimiser -------------------------------------------------------------
     def stage(self, it: int | None = None) -> str:
@@ -99,10 +108,7 @@ class Trainer:
         groups = [{"params": [p.e_raw, p.log_scale], "lr": t.lr_primitive * scale, "name": "shape"},
                   {"params": [p.opacity_raw], "lr": t.lr_primitive * t.lr_opacity_scale * scale, "name": "opacity"},
                   {"params": [g.sh], "lr": t.lr_sh * scale, "name": "sh"}]
-        # After tracking, the network's offsets are fitted to these canonical poses: moving them
-        # in the main stage loses the tracked motion (sunglasses' temples: EPE 0.119 held, 0.317 /
-        # 0.423 = static's when they move; docs/2026-12-19-thin-parts-and-tracking.md)
-        if stage == "warmup" or (stage == "main" and not self.tracked):
+        if stage in ("warmup", "main"):
             groups.append({"params": [p.T, p.rot6d], "lr": t.lr_primitive, "name": "pose"})
         else:
             groups.append({"params": [g.bary_logits, g.log_scale_offset, g.quat_offset], "lr": t.lr_gaussian * scale, "name": "gaussian"})
@@ -146,8 +152,7 @@ class Trainer:
             dTs = torch.stack([o[0] for o in offs])
             rots = torch.stack([m.posed_rotation(o[1]) for o in offs])
             L["smooth"] = cfg.loss.smooth * losses.loss_smooth(dTs, rots)
-            # L_trans holds primitives in place early; after tracking it would pull the tracked motion back
-            if cfg.loss.trans > 0 and stage == "main" and main_progress < cfg.loss.trans_until and cfg.train.track_iters == 0:
+            if cfg.loss.trans > 0 and stage == "main" and main_progress < cfg.loss.trans_until:
                 L["trans"] = cfg.loss.trans * losses.loss_trans(posed.dT)
             if m.cfg.deform:
                 back = m.inverse_offset((m.prims.T + posed.dT).detach(), t)
@@ -157,7 +162,7 @@ class Trainer:
     def time_bound(self) -> float:
         """The latest training time a frame may be drawn from now (1: every frame)."""
         t = self.cfg.train
-        if self.stage() == "warmup" and (t.track_iters > 0 or t.grow_window > 0):  # the canonical state is the start's
+        if self.stage() == "warmup" and t.grow_window > 0:  # the canonical state is the start's
             return t.track_still
         if self.stage() == "main" and t.grow_window > 0:
             progress = (self.iteration - t.warmup_iters) / max(t.main_iters * t.grow_window, 1)
@@ -171,37 +176,6 @@ class Trainer:
             if len(allowed):
                 return int(allowed[self.rng.integers(len(allowed))])
         return int(self.rng.integers(len(self.data.times)))
-
-    def _tracking_due(self) -> bool:
-        return self.cfg.train.track_iters > 0 and not self.tracked and self.iteration == self.cfg.train.warmup_iters
-
-    def track(self) -> dict:
-        """The tracking stage (method/track.py): each frame's poses in time order, then the
-        deformation network fitted to them. The tracked poses go to tracked_poses.npz."""
-        t = self.cfg.train
-        for param in self.model.parameters():
-            param.requires_grad_(False)
-        start = time.perf_counter()
-        bar = tqdm(total=len(self.data.times), desc="D-Prism tracking", unit="frame", disable=not self.progress, leave=False)
-        T, R = track_poses(self.model, self.data, self.cfg, self.bg, self.backend, progress=lambda n: bar.update(), seed=t.seed)
-        bar.close()
-        track_s = time.perf_counter() - start
-        m = self.model
-        if m.cfg.deform:
-            err = fit_network(m, self.data.times, T, R, t.track_fit_iters, t.track_fit_lr, seed=t.seed)
-        else:  # the deform=false table takes the tracked poses as they are
-            with torch.no_grad():
-                rows = [m.frame_index(x) for x in self.data.times]
-                m.frame_dT[rows] = T - m.prims.T[None]
-                m.frame_dR[rows] = matrix_to_rotation_6d(R) - m.prims.rot6d[None]
-            err = 0.0
-        path = self.run_dir / "tracked_poses.npz"
-        tmp = path.with_name(f".tracked_poses.tmp{os.getpid()}.npz")
-        np.savez(tmp, times=np.asarray(self.data.times), T=T.numpy(), R=R.numpy())
-        os.replace(tmp, path)
-        self._stage = None  # the main stage builds its optimizer afresh
-        return {"track_s": round(track_s, 1), "fit_s": round(time.perf_counter() - start - track_s, 1),
-                "fit_mean_dT_error": round(err, 5)}
 
     def _inside_points(self, posed) -> torch.Tensor:
         """cfg.loss.over_points random points inside each posed primitive, world [K * n, 3]."""
@@ -268,7 +242,7 @@ class Trainer:
         torch.save({"version": CHECKPOINT_VERSION, "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict() if self.optimizer else None,
                     "stage": self._stage, "iteration": self.iteration, "rng": self.rng.bit_generator.state,
                     "torch_rng": torch.get_rng_state(), "history": self.history, "seconds": self.seconds, "recycled": self.recycled,
-                    "tracked": self.tracked, "track_info": self.track_info, "config": self.cfg.to_dict(), "controller": getattr(self.controller, "state", lambda: None)()}, tmp)
+                    "config": self.cfg.to_dict(), "controller": getattr(self.controller, "state", lambda: None)()}, tmp)
         os.replace(tmp, path)
         return path
 
@@ -287,7 +261,6 @@ class Trainer:
         load_resizable(self.model, ckpt["model"])
         self.iteration, self.history, self.seconds = ckpt["iteration"], ckpt["history"], ckpt["seconds"]
         self.recycled = ckpt.get("recycled", 0)
-        self.tracked, self.track_info = ckpt.get("tracked", False), ckpt.get("track_info", {})
         self.rng.bit_generator.state = ckpt["rng"]
         torch.set_rng_state(ckpt["torch_rng"])
         if ckpt.get("controller") is not None and hasattr(self.controller, "load_state"):
@@ -303,13 +276,7 @@ class Trainer:
         seconds0 = self.seconds
         bar = tqdm(total=self.total, initial=self.iteration, desc="D-Prism", unit="it", disable=not self.progress,
                    leave=False, dynamic_ncols=True)
-        while self.iteration < self.total or self._tracking_due():
-            if self._tracking_due():
-                self.track_info = self.track()
-                self.tracked = True
-                self.seconds = seconds0 + time.perf_counter() - start
-                self.save_checkpoint()
-                continue
+        while self.iteration < self.total:
             record = self.step()
             if self.iteration % self.cfg.train.log_every == 0 or self.iteration == self.total:
                 record["K"] = self.model.prims.n_primitives
@@ -321,4 +288,4 @@ class Trainer:
             bar.update()
         bar.close()
         return {"iterations": self.iteration, "seconds": round(self.seconds, 2), "resumed": resumed,
-                "seconds_per_iteration": round(self.seconds / max(self.iteration, 1), 4), "K_final": self.model.prims.n_primitives, "recycled_units": self.recycled, **self.track_info}
+                "seconds_per_iteration": round(self.seconds / max(self.iteration, 1), 4), "K_final": self.model.prims.n_primitives, "recycled_units": self.recycled}

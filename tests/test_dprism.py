@@ -363,6 +363,15 @@ def test_a_checkpoint_of_another_version_or_configuration_is_refused_by_name(tin
     torch.save(older, tmp_path / "checkpoint.pt")
     with pytest.raises(ValueError, match="written with another configuration"):
         Trainer(cfg, data, tmp_path, progress=False).try_resume()
+    # written with an option since removed: reloads where it was off, is refused where it was on
+    removed = {"track_iters": 0, "track_lr": 2e-3, "track_fit_iters": 1000}
+    older = {**ckpt, "config": {**ckpt["config"], "train": {**ckpt["config"]["train"], **removed}}}
+    torch.save(older, tmp_path / "checkpoint.pt")
+    assert Trainer(cfg, data, tmp_path, progress=False).try_resume()
+    older["config"]["train"]["track_iters"] = 10
+    torch.save(older, tmp_path / "checkpoint.pt")
+    with pytest.raises(ValueError, match=r"train.track_iters: 10 -> unset"):
+        Trainer(cfg, data, tmp_path, progress=False).try_resume()
     ckpt["version"] = CHECKPOINT_VERSION - 1
     torch.save(ckpt, tmp_path / "checkpoint.pt")
     with pytest.raises(ValueError, match=f"checkpoint version {CHECKPOINT_VERSION - 1}.*this code reads {CHECKPOINT_VERSION}"):
