@@ -42,7 +42,7 @@ def load_resizable(module: torch.nn.Module, state: dict) -> None:
 # Options removed from the code: (section, the switch, the value at which it was off, the settings
 # that only mattered when it was on). A checkpoint written with the switch off reloads; one trained
 # with it on is refused, its setting named. The tracking stage measured no gain over the growing
-# window (docs/2026-12-22b-the-tracking-stage-leaves.md).
+# window (docs/2026-12-22b-the-orbit-with-the-new-preset.md).
 REMOVED_OPTIONS = [("train", "track_iters", 0, ("track_lr", "track_lr_rotation", "track_rigid", "track_neighbours",
                                                 "track_window", "track_velocity", "track_fit_iters", "track_fit_lr"))]
 
