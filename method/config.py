@@ -80,7 +80,7 @@ class TrainConfig:
     # > 0: the warm-up sees only frames with t <= track_still, and the main stage's frames t <= a
     # bound that grows linearly from track_still to 1 over this fraction of the main stage (ours).
     grow_window: float = 0.0
-    track_still: float = 0.1  # the start that is taken as still (named when it also started a tracking stage)
+    track_still: float = 0.1  # the start taken as still: the window's first bound (named for the removed tracking stage; records hold it)
     ckpt_every: int = 1_000
     log_every: int = 50
     background: float = 1.0  # white, as the evaluation composites
