@@ -161,13 +161,13 @@ class Trainer:
 
     def time_bound(self) -> float:
         """The latest training time a frame may be drawn from now (1: every frame)."""
-        t = self.cfg.train
-        if self.stage() == "warmup" and t.grow_window > 0:  # the canonical state is the start's
+        t, stage = self.cfg.train, self.stage()
+        if t.grow_window <= 0 or stage == "refine":
+            return 1.0
+        if stage == "warmup":  # the canonical state is the start's
             return t.track_still
-        if self.stage() == "main" and t.grow_window > 0:
-            progress = (self.iteration - t.warmup_iters) / max(t.main_iters * t.grow_window, 1)
-            return t.track_still + (1.0 - t.track_still) * min(progress, 1.0)
-        return 1.0
+        progress = (self.iteration - t.warmup_iters) / max(t.main_iters * t.grow_window, 1)
+        return t.track_still + (1.0 - t.track_still) * min(progress, 1.0)
 
     def sample_frame(self) -> int:
         bound = self.time_bound()
