@@ -1,10 +1,10 @@
 """The paper's D-Prism ablations, run through the benchmark CLI and tabulated beside the paper.
 
-    python -m method.ablations [--data-dir data] [--only deform_off,clone_off,...] [--table-only]
+    python -m method.ablations [--data-dir data] [--only deform_off,clone_on,...] [--table-only]
 
 Each variant is one `python -m dynprim_bench.evaluate method=dprism ...` run with a config
 override, written to results/ablations/<variant>/dprism/<object>/; the reference rows ("deform on",
-"clone on", tau_o = 0.7) are the main runs in results/dprism/<object>/ (run those first:
+"clone off", as the cpu preset does not clone; tau_o = 0.7) are the main runs in results/dprism/<object>/ (run those first:
 `python -m dynprim_bench.evaluate method=dprism object=all`). A finished variant run is reused only
 when its configuration equals its reference's but for the variant's own setting; one trained with
 another preset is retrained. The table goes to results/ablations.md.
@@ -27,7 +27,7 @@ DEFORM_OBJECT, CLONE_OBJECT, MERGE_OBJECT = "rubiks_cube", "sunglasses", "rubiks
 # (LPIPS and EMD are the slow ones on a CPU); "n/a" in the table means not scored.
 VARIANTS = {
     "deform_off": (DEFORM_OBJECT, ["method.model.deform=false", "metrics=[tracking,mesh]"]),
-    "clone_off": (CLONE_OBJECT, ["method.control.clone=false", "metrics=[tracking,render]", "render.lpips=[]"]),
+    "clone_on": (CLONE_OBJECT, ["method.control.clone=true", "metrics=[tracking,render]", "render.lpips=[]"]),
     "merge_tau_0.3": (MERGE_OBJECT, ["method.control.merge_tau=0.3", "metrics=[tracking]"]),
     "merge_tau_1.0": (MERGE_OBJECT, ["method.control.merge_tau=1.0", "metrics=[tracking]"]),
 }
@@ -121,8 +121,8 @@ def table(results_root: Path, results: Path) -> str:
            head, _row("w/ deform (main run)", main(DEFORM_OBJECT), PAPER_DEFORM["w/ deform"]),
            _row("w/o deform (`method.model.deform=false`)", abl("deform_off"), PAPER_DEFORM["w/o deform"]), "",
            f"## Cloning ({CLONE_OBJECT}; the paper shows it on D-NeRF humanoids, PSNR)", "",
-           head, _row("w/ clone (main run)", main(CLONE_OBJECT), PAPER_CLONE["w/ clone"]),
-           _row("w/o clone (`method.control.clone=false`)", abl("clone_off"), PAPER_CLONE["w/o clone"]), "",
+           head, _row("w/ clone (`method.control.clone=true`)", abl("clone_on"), PAPER_CLONE["w/ clone"]),
+           _row("w/o clone (main run; the cpu preset does not clone)", main(CLONE_OBJECT), PAPER_CLONE["w/o clone"]), "",
            f"## Merge threshold tau_o ({MERGE_OBJECT}; the paper shows this one qualitatively: tau_o = 1 leaves "
            "redundant primitives, 0.3 merges away real parts, 0.65-0.75 is its range)", "",
            head, _row("tau_o = 0.3", abl("merge_tau_0.3")), _row("tau_o = 0.7 (main run)", main(MERGE_OBJECT)),

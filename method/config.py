@@ -153,8 +153,11 @@ def preset(name: str, object_name: str | None = None) -> DPrismConfig:
         # sees world-space centre gradients of a 64 px loss, whose median is ~2e-3 on the door:
         # 0.02 lets about one primitive in twenty qualify at a control step (0.005: 18 of 20).
         # No pruning: the volume-jump rule removed the 17 thin primitives of the sunglasses at
-        # iteration 1,150 (docs/2026-12-19-thin-parts-and-tracking.md).
-        control = ControlConfig(tau_g=0.02, overlap_times=8, overlap_points=128, prune=False)
+        # iteration 1,150 (docs/2026-12-19-thin-parts-and-tracking.md). No cloning: on the door,
+        # chair and sunglasses it doubled the primitives and the step time for no gain in
+        # tracking (door delta_0.10 0.948 -> 0.963 without it; docs/2026-12-22b-the-orbit-with-the-new-preset.md).
+        # tau_g / tau_p stay for `method.control.clone=true` (the clone ablation).
+        control = ControlConfig(clone=False, tau_g=0.02, overlap_times=8, overlap_points=128, prune=False)
         return DPrismConfig("cpu", model, loss, train, control)
     raise ValueError(f"unknown preset {name!r} (paper or cpu)")
 

@@ -18,7 +18,7 @@ def test_ablation_table_puts_our_runs_beside_the_paper(tmp_path):
     deform_off = next(line for line in text.splitlines() if line.startswith("| w/o deform"))
     assert "| 0.05 |" in deform_on and "| 30 |" in deform_on and "10 -> 7" in deform_on and "EPE 0.063" in deform_on
     assert "| 0.2 |" in deform_off and "| n/a |" in deform_off and "EPE 0.177" in deform_off
-    assert "| w/o clone (`method.control.clone=false`) | not run" in text
+    assert "| w/ clone (`method.control.clone=true`) | not run" in text
     assert "| ? | 12 | ? |" in deform_on  # control counts and thread count unknown in this record; fit seconds
     record = json.loads((tmp_path / "dprism" / "rubiks_cube" / "metrics.json").read_text())
     record["method_info"]["train"] = {"seconds": 480.0}  # scored again from a finished run: fit is the load time
