@@ -91,7 +91,7 @@ def test_training_feeds_gaussian_gradients_to_the_clone_rule(tiny_door, tmp_path
 
 
 def test_a_fresh_clone_is_not_merged_back_into_its_source_at_the_same_step(tiny_door, tmp_path):
-    tr = _trainer(tiny_door, tmp_path, K=6, tau_g=0.0, merge_tau=0.0, prune=False)
+    tr = _trainer(tiny_door, tmp_path, K=6, tau_g=0.0, merge_tau=0.0, prune=False, clone=True)
     _step_once(tr)
     tr.controller.step(tr.model, tr.optimizer, tr.iteration)
     log = [json.loads(line) for line in (tmp_path / "control_log.jsonl").read_text().splitlines()]
@@ -99,6 +99,16 @@ def test_a_fresh_clone_is_not_merged_back_into_its_source_at_the_same_step(tiny_
     merges = [g for e in log if e["op"] == "merge" for g in e["primitives"]]
     assert all(k < 6 for g in merges for k in g)  # at tau_o = 0 only the six sources group together
     assert tr.model.prims.n_primitives == 12 - sum(len(g) - 1 for g in merges)
+
+
+def test_with_cloning_off_as_in_the_cpu_preset_no_primitive_is_cloned(tiny_door, tmp_path):
+    tr = _trainer(tiny_door, tmp_path, K=6, tau_g=0.0, merge_tau=1.0, prune=False)  # tau_g = 0: all candidates
+    assert tr.cfg.control.clone is False
+    _step_once(tr)
+    tr.controller.step(tr.model, tr.optimizer, tr.iteration)
+    log = (tmp_path / "control_log.jsonl")
+    assert not any(json.loads(line)["op"] == "clone" for line in (log.read_text().splitlines() if log.is_file() else []))
+    assert tr.model.prims.n_primitives == 6
 
 
 def test_merge_takes_volume_weighted_T_and_the_largest_attributes(tiny_door, tmp_path):
