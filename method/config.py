@@ -121,7 +121,7 @@ class DPrismConfig:
 
 def preset(name: str, object_name: str | None = None) -> DPrismConfig:
     """`paper`: the paper's schedule and per-object K / N_gs / s_scene. `cpu`: the same model at
-    low resolution with few Gaussians and 8,100 iterations (10-15 min of training per object on 2
+    low resolution with few Gaussians and 8,100 iterations (7-11 min of training per object on 2
     cores; 6,000 main iterations: on the paper regime's door 1,300 left the leaf's motion half
     learned, delta_0.10 0.66 -> 0.84 with the oracle-binding ceiling 0.76 -> 1.00,
     docs/2026-12-15-dprism-paper-regime.md; 4,000 -> 6,000 with the slower opacity rate below: door
@@ -153,10 +153,11 @@ def preset(name: str, object_name: str | None = None) -> DPrismConfig:
         # sees world-space centre gradients of a 64 px loss, whose median is ~2e-3 on the door:
         # 0.02 lets about one primitive in twenty qualify at a control step (0.005: 18 of 20).
         # No pruning: the volume-jump rule removed the 17 thin primitives of the sunglasses at
-        # iteration 1,150 (docs/2026-12-19-thin-parts-and-tracking.md). No cloning: on the door,
-        # chair and sunglasses it doubled the primitives and the step time for no gain in
-        # tracking (door delta_0.10 0.948 -> 0.963 without it; docs/2026-12-22b-the-orbit-with-the-new-preset.md).
-        # tau_g / tau_p stay for `method.control.clone=true` (the clone ablation).
+        # iteration 1,150 (docs/2026-12-19-thin-parts-and-tracking.md). No cloning: it doubled the
+        # primitives and the step time; without it delta_0.10 rose on the door (0.948 -> 0.963),
+        # chest, pliers and sunglasses, held on the chair, fell on the cube (0.778 -> 0.761, ten
+        # primitives; docs/2026-12-22c-a-cpu-preset-without-cloning.md). tau_g / tau_p stay for
+        # `method.control.clone=true` (the clone ablation).
         control = ControlConfig(clone=False, tau_g=0.02, overlap_times=8, overlap_points=128, prune=False)
         return DPrismConfig("cpu", model, loss, train, control)
     raise ValueError(f"unknown preset {name!r} (paper or cpu)")
