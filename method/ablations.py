@@ -4,7 +4,7 @@
 
 Each variant is one `python -m dynprim_bench.evaluate method=dprism ...` run with a config
 override, written to results/ablations/<variant>/dprism/<object>/; the reference rows ("deform on",
-"clone off", as the cpu preset does not clone; tau_o = 0.7) are the main runs in results/dprism/<object>/ (run those first:
+"clone off", as the cpu preset does not clone; tau_o = 0.7 on the pliers, which merges 25 -> 19) are the main runs in results/dprism/<object>/ (run those first:
 `python -m dynprim_bench.evaluate method=dprism object=all`). A finished variant run is reused only
 when its configuration equals its reference's but for the variant's own setting; one trained with
 another preset is retrained. The table goes to results/ablations.md.
@@ -22,7 +22,7 @@ from dynprim_bench.io import write_text
 from dynprim_bench.summary import config_differences, train_seconds
 from .control import operation_counts
 
-DEFORM_OBJECT, CLONE_OBJECT, MERGE_OBJECT = "rubiks_cube", "sunglasses", "rubiks_cube"
+DEFORM_OBJECT, CLONE_OBJECT, MERGE_OBJECT = "rubiks_cube", "sunglasses", "pliers"
 # name -> (object, Hydra overrides). Each variant scores only the metrics its comparison needs
 # (LPIPS and EMD are the slow ones on a CPU); "n/a" in the table means not scored.
 VARIANTS = {

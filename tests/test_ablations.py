@@ -44,7 +44,8 @@ def test_a_variant_is_reused_only_when_it_differs_from_its_main_run_by_its_own_s
     ablations.run_variant("deform_off", "data", tmp_path, tmp_path / "ablations", tmp_path / "work")
     assert calls == []  # differs only by method.model.deform: reused
 
-    _run(tmp_path / "ablations" / "merge_tau_0.3" / "dprism" / "rubiks_cube",
+    _run(tmp_path / "dprism" / "pliers", main_config)  # tau_o's object (ablations.MERGE_OBJECT)
+    _run(tmp_path / "ablations" / "merge_tau_0.3" / "dprism" / "pliers",
          {"model": {"deform": True}, "train": {"main_iters": 4000}, "control": {"merge_tau": 0.3}})
     (tmp_path / "work" / "merge_tau_0.3").mkdir(parents=True)
     ablations.run_variant("merge_tau_0.3", "data", tmp_path, tmp_path / "ablations", tmp_path / "work")
