@@ -3,8 +3,9 @@
     python -m method.ablations [--data-dir data] [--only deform_off,clone_on,...] [--table-only]
 
 Each variant is one `python -m dynprim_bench.evaluate method=dprism ...` run with a config
-override, written to results/ablations/<variant>/dprism/<object>/; the reference rows ("deform on",
-"clone off", as the cpu preset does not clone; tau_o = 0.7 on the pliers, which merges 25 -> 19) are the main runs in results/dprism/<object>/ (run those first:
+override, written to results/ablations/<variant>/dprism/<object>/; the reference rows ("deform on";
+"clone off", as the cpu preset does not clone; tau_o = 0.7 on the pliers, which start at 25
+primitives) are the main runs in results/dprism/<object>/ (run those first:
 `python -m dynprim_bench.evaluate method=dprism object=all`). A finished variant run is reused only
 when its configuration equals its reference's but for the variant's own setting; one trained with
 another preset is retrained. The table goes to results/ablations.md.

@@ -106,8 +106,9 @@ def test_with_cloning_off_as_in_the_cpu_preset_no_primitive_is_cloned(tiny_door,
     assert tr.cfg.control.clone is False
     _step_once(tr)
     tr.controller.step(tr.model, tr.optimizer, tr.iteration)
-    log = (tmp_path / "control_log.jsonl")
-    assert not any(json.loads(line)["op"] == "clone" for line in (log.read_text().splitlines() if log.is_file() else []))
+    log = tmp_path / "control_log.jsonl"
+    ops = [json.loads(line)["op"] for line in log.read_text().splitlines()] if log.is_file() else []
+    assert "clone" not in ops
     assert tr.model.prims.n_primitives == 6
 
 
