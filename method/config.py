@@ -156,7 +156,8 @@ def preset(name: str, object_name: str | None = None) -> DPrismConfig:
         # iteration 1,150 (docs/2026-12-19-thin-parts-and-tracking.md). No cloning: it doubled the
         # primitives and the step time; without it delta_0.10 rose on the door (0.948 -> 0.963),
         # chest, pliers and sunglasses, held on the chair, fell on the cube (0.778 -> 0.761, ten
-        # primitives; docs/2026-12-22c-a-cpu-preset-without-cloning.md). tau_g / tau_p stay for
+        # primitives; docs/2026-12-22c-a-cpu-preset-without-cloning.md); on the orbit it costs the
+        # ten-primitive cube and chest (0.637 -> 0.368, 0.493 -> 0.389; docs/2026-12-22d). tau_g / tau_p stay for
         # `method.control.clone=true` (the clone ablation).
         control = ControlConfig(clone=False, tau_g=0.02, overlap_times=8, overlap_points=128, prune=False)
         return DPrismConfig("cpu", model, loss, train, control)
