@@ -114,9 +114,10 @@ def test_gaussian_neighbours_found_again_on_a_box_like_primitive():
     assert torch.equal(g.neighbours, before)
 
 
-def test_cpu_preset_caps_the_starting_primitives_the_paper_preset_keeps_them():
-    assert [preset("cpu", o).model.n_primitives for o in ("pliers", "folding_chair", "sunglasses", "door", "rubiks_cube")] == [25, 25, 25, 20, 10]
-    assert preset("paper", "pliers").model.n_primitives == 50
+def test_cpu_preset_starts_at_25_primitives_but_the_door_the_paper_preset_keeps_k():
+    objects = ("pliers", "folding_chair", "sunglasses", "door", "rubiks_cube", "treasure_box")
+    assert [preset("cpu", o).model.n_primitives for o in objects] == [25, 25, 25, 20, 25, 25]
+    assert [preset("paper", o).model.n_primitives for o in objects] == [50, 50, 25, 20, 10, 10]
 
 
 def test_cpu_preset_opacities_cannot_fade_to_the_prune_threshold_within_its_schedule():
