@@ -14,7 +14,8 @@ PAPER_OBJECTS = {
 }
 
 
-CPU_START = 25  # the cpu preset's primitives to start where the paper's K is not 20 (the door's)
+CPU_START = 25  # the cpu preset's primitives to start, on every object but these, which keep the paper's K:
+CPU_KEEPS_PAPER_K = frozenset({"door"})
 # The cpu preset's opacity lr, as a share of lr_primitive. The parsimony loss lowers every opacity
 # (0.9 at the start) by about this lr per Adam step; 0.1 suited 4,400 steps, and 1/15 over 6,400 ends
 # them at the same ~0.5. At 0.1 over 6,400 steps they cross the 0.3 prune threshold together (the
@@ -131,16 +132,16 @@ def preset(name: str, object_name: str | None = None) -> DPrismConfig:
         return DPrismConfig("paper", ModelConfig(n_primitives=K, n_gs=n_gs, s_scene=s_scene, gs_neighbours="shape"), LossConfig(),
                             TrainConfig(), ControlConfig())
     if name == "cpu":
-        # CPU_START primitives to start, not the paper's K, except the door's 20. Down from 50: the
+        # CPU_START primitives to start, not the paper's K, but the door's 20. Down from 50: the
         # pliers' and chair's 50 clone to ~42 and double the step time; from 25 the chair scored
         # better, the pliers about the same (delta_0.10 0.994 vs 0.997; docs/2026-12-16c-binding-tolerance.md).
         # Up from 10 without cloning: cube delta_0.10 0.761 -> 0.770 (orbit 0.368 -> 0.614), chest
         # 0.509 -> 0.517 (orbit 0.389 -> 0.467); the door at 25: 0.963 -> 0.955
-        # (docs/2026-12-22e-motion-priors-and-more-primitives.md).
+        # (docs/2026-12-22e-motion-priors-and-more-primitives.md, docs/2026-12-22f-a-25-primitive-start.md).
         # Primitives start at s_scene 0.1 (not the paper's per-object 0.1-0.4) with no L_vol, whose
         # price on a thin primitive is more than the mask loss a sunglasses temple is worth at 64 px:
         # only then does the warm-up's state hold the temples (docs/2026-12-19-thin-parts-and-tracking.md).
-        model = ModelConfig(n_primitives=K if K == 20 else CPU_START, n_gs=120, s_scene=0.1, ico_level=1, sh_degree=1, net_width=128, gs_neighbours="shape")
+        model = ModelConfig(n_primitives=K if object_name in CPU_KEEPS_PAPER_K else CPU_START, n_gs=120, s_scene=0.1, ico_level=1, sh_degree=1, net_width=128, gs_neighbours="shape")
         # A short schedule needs faster rates; opacities move 15x slower than shapes so that
         # primitives settle before the mask and parsimony losses fade them. The warm-up fits the
         # frames with t <= 0.05, and the main stage's frames widen from there to all of them over
