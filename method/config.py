@@ -136,7 +136,7 @@ def preset(name: str, object_name: str | None = None) -> DPrismConfig:
         # pliers' and chair's 50 clone to ~42 and double the step time; from 25 the chair scored
         # better, the pliers about the same (delta_0.10 0.994 vs 0.997; docs/2026-12-16c-binding-tolerance.md).
         # Up from 10 without cloning: cube delta_0.10 0.761 -> 0.770 (orbit 0.368 -> 0.614), chest
-        # 0.509 -> 0.517 (orbit 0.389 -> 0.467); the door at 25: 0.963 -> 0.955
+        # 0.509 -> 0.517 (orbit 0.389 -> 0.467); the door at 25: 0.963 -> 0.955 (orbit 0.561 -> 0.515)
         # (docs/2026-12-22e-motion-priors-and-more-primitives.md, docs/2026-12-22f-a-25-primitive-start.md).
         # Primitives start at s_scene 0.1 (not the paper's per-object 0.1-0.4) with no L_vol, whose
         # price on a thin primitive is more than the mask loss a sunglasses temple is worth at 64 px:
