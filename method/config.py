@@ -14,8 +14,8 @@ PAPER_OBJECTS = {
 }
 
 
-CPU_START = 25  # the cpu preset's primitives to start, on every object but these, which keep the paper's K:
-CPU_KEEPS_PAPER_K = frozenset({"door"})
+CPU_START = 25  # primitives the cpu preset starts with
+CPU_KEEPS_PAPER_K = frozenset({"door"})  # objects it starts at the paper's K instead
 # The cpu preset's opacity lr, as a share of lr_primitive. The parsimony loss lowers every opacity
 # (0.9 at the start) by about this lr per Adam step; 0.1 suited 4,400 steps, and 1/15 over 6,400 ends
 # them at the same ~0.5. At 0.1 over 6,400 steps they cross the 0.3 prune threshold together (the
