@@ -20,38 +20,19 @@ import numpy as np
 import torch
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--data", type=Path, required=True)
-    p.add_argument("--run", type=Path, required=True, help="a run folder with checkpoint.pt")
-    p.add_argument("--options", default="{}", help="the run's own D-Prism options, JSON (the checkpoint is refused otherwise)")
-    p.add_argument("--share", type=float, default=0.9)
-    p.add_argument("--every", type=int, default=4)
-    args = p.parse_args()
-    if not (args.run / "checkpoint.pt").is_file():
-        raise SystemExit(f"{args.run}: no checkpoint.pt")
-
+def carriers(seq, model, share: float) -> tuple[np.ndarray, list[int]]:
+    """(carrier [K]: the moving part each primitive carries, -1 for none; the moving parts). A
+    primitive carries a part when more than `share` of its Gaussians (at t = 0) lie nearest that
+    part's GT surface: the nearest surface point, not the nearest vertex, since parts meshed more
+    finely would win (the door's frame has 28 vertices, its leaf 2,934)."""
+    import torch
     import trimesh
     from scipy.spatial import cKDTree
 
-    from dynprim_bench.sequence import load_sequence
-    from method import losses
-    from method.adapter import DPrismMethod
-    from method.model import Posed
-    from method.rotation import matrix_to_rotation_6d, rotation_6d_to_matrix
-
-    seq = load_sequence(args.data)
-    if seq.part_poses is None:
-        raise SystemExit(f"{args.data}: no gt/parts.npz (part poses)")
-    trainer = DPrismMethod(progress=False, **json.loads(args.options)).make_trainer(seq, args.run)
-    trainer.try_resume()
-    weights = trainer.cfg.loss
-    model, data = trainer.model.eval(), trainer.data
-    rel = seq.part_poses @ np.linalg.inv(seq.part_poses[0])[None]  # [T, P, 4, 4] each part's motion from t = 0
+    rel = seq.part_poses @ np.linalg.inv(seq.part_poses[0])[None]
     with torch.no_grad():
         posed = model.pose(float(seq.times[0]))
         centres = model.gaussians.centres(posed.vertices, model.prims.faces).numpy()
-    # nearest point of the GT surface, not the nearest vertex: parts meshed more finely would win
     samples, faces = trimesh.sample.sample_surface(seq.gt_mesh0, 200_000, seed=0)
     part = seq.part_labels[seq.gt_faces[faces, 0]][cKDTree(samples).query(centres)[1]]
     prim = model.gaussians.primitive.numpy()
@@ -59,8 +40,50 @@ def main() -> None:
     carrier = np.full(model.prims.n_primitives, -1)
     for k in range(model.prims.n_primitives):
         shares = np.bincount(part[prim == k], minlength=seq.n_parts) / max((prim == k).sum(), 1)
-        if shares.max() > args.share and int(shares.argmax()) in moving:
+        if shares.max() > share and int(shares.argmax()) in moving:
             carrier[k] = int(shares.argmax())
+    return carrier, moving
+
+
+def carrier_parser(description: str, every: int) -> argparse.ArgumentParser:
+    """The command line of the scripts that follow a trained run's carriers."""
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--data", type=Path, required=True)
+    p.add_argument("--run", type=Path, required=True, help="a run folder with checkpoint.pt")
+    p.add_argument("--options", default="{}", help="the run's own D-Prism options, JSON (the checkpoint is refused otherwise)")
+    p.add_argument("--share", type=float, default=0.9)
+    p.add_argument("--every", type=int, default=every)
+    return p
+
+
+def load_trained(args):
+    """(sequence, trainer resumed from args.run); a clear exit where the run or the part poses are missing."""
+    if not (args.run / "checkpoint.pt").is_file():
+        raise SystemExit(f"{args.run}: no checkpoint.pt")
+    from dynprim_bench.sequence import load_sequence
+    from method.adapter import DPrismMethod
+
+    seq = load_sequence(args.data)
+    if seq.part_poses is None:
+        raise SystemExit(f"{args.data}: no gt/parts.npz (part poses)")
+    trainer = DPrismMethod(progress=False, **json.loads(args.options)).make_trainer(seq, args.run)
+    trainer.try_resume()
+    return seq, trainer
+
+
+def main() -> None:
+    args = carrier_parser(__doc__.split("\n\n")[0], every=4).parse_args()
+    from method import losses
+    from method.model import Posed
+    from method.rotation import matrix_to_rotation_6d, rotation_6d_to_matrix
+
+    seq, trainer = load_trained(args)
+    weights = trainer.cfg.loss
+    model, data = trainer.model.eval(), trainer.data
+    rel = seq.part_poses @ np.linalg.inv(seq.part_poses[0])[None]  # [T, P, 4, 4] each part's motion from t = 0
+    with torch.no_grad():
+        posed = model.pose(float(seq.times[0]))
+    carrier, moving = carriers(seq, model, args.share)
     for q in moving:
         print(f"{seq.part_names[q]}: carried by primitives {np.nonzero(carrier == q)[0].tolist()}")
     rows = []
