@@ -20,16 +20,15 @@ import numpy as np
 import torch
 
 
-def carriers(seq, model, share: float) -> tuple[np.ndarray, list[int]]:
-    """(carrier [K]: the moving part each primitive carries, -1 for none; the moving parts). A
+def carriers(seq, model, share: float, rel: np.ndarray) -> tuple[np.ndarray, list[int]]:
+    """(carrier [K]: the moving part each primitive carries, -1 for none; the moving parts, those
+    whose motion from t = 0, rel [T, P, 4, 4], is not the identity). A
     primitive carries a part when more than `share` of its Gaussians (at t = 0) lie nearest that
     part's GT surface: the nearest surface point, not the nearest vertex, since parts meshed more
     finely would win (the door's frame has 28 vertices, its leaf 2,934)."""
-    import torch
     import trimesh
     from scipy.spatial import cKDTree
 
-    rel = seq.part_poses @ np.linalg.inv(seq.part_poses[0])[None]
     with torch.no_grad():
         posed = model.pose(float(seq.times[0]))
         centres = model.gaussians.centres(posed.vertices, model.prims.faces).numpy()
@@ -83,7 +82,7 @@ def main() -> None:
     rel = seq.part_poses @ np.linalg.inv(seq.part_poses[0])[None]  # [T, P, 4, 4] each part's motion from t = 0
     with torch.no_grad():
         posed = model.pose(float(seq.times[0]))
-    carrier, moving = carriers(seq, model, args.share)
+    carrier, moving = carriers(seq, model, args.share, rel)
     for q in moving:
         print(f"{seq.part_names[q]}: carried by primitives {np.nonzero(carrier == q)[0].tolist()}")
     rows = []

@@ -55,7 +55,7 @@ def main() -> None:
     seq, trainer = load_trained(args)
     model = trainer.model.eval()
     rel = seq.part_poses @ np.linalg.inv(seq.part_poses[0])[None]
-    carrier, moving = carriers(seq, model, args.share)
+    carrier, moving = carriers(seq, model, args.share, rel)
     with torch.no_grad():
         poses = [model.pose(float(t)) for t in seq.times]
     T = np.stack([q.T.numpy() for q in poses])  # [T, K, 3]
