@@ -53,6 +53,11 @@ class LossConfig:
     parsi: float = 0.1
     vol: float = 0.05
     smooth: float = 1.0
+    # Ours: L_rigid (losses.loss_rigid), each primitive's k nearest canonical neighbours keep their
+    # offset in its frame. Off in both presets: at 0.1 it made the door's leaf primitives turn with the
+    # leaf and lowered EPE on three objects, delta_0.10 not (docs/2026-12-23b-making-primitives-turn.md).
+    rigid: float = 0.0
+    rigid_k: int = 4
     trans: float = 0.5
     back: float = 0.01
     range: float = 0.0  # ours: L_range (losses.loss_range), on in the cpu preset where training uses crops

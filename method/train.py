@@ -152,6 +152,9 @@ class Trainer:
             dTs = torch.stack([o[0] for o in offs])
             rots = torch.stack([m.posed_rotation(o[1]) for o in offs])
             L["smooth"] = cfg.loss.smooth * losses.loss_smooth(dTs, rots)
+            if cfg.loss.rigid > 0:
+                L["rigid"] = cfg.loss.rigid * losses.loss_rigid(m.prims.T, rotation_6d_to_matrix(m.prims.rot6d), posed.T,
+                                                                 rotation_6d_to_matrix(posed.rot6d), cfg.loss.rigid_k)
             if cfg.loss.trans > 0 and stage == "main" and main_progress < cfg.loss.trans_until:
                 L["trans"] = cfg.loss.trans * losses.loss_trans(posed.dT)
             if m.cfg.deform:

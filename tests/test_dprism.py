@@ -186,6 +186,17 @@ def test_losses_on_hand_made_cases():
     assert float(losses.loss_range(torch.tensor([inside, out_x, out_xy]), box, 0.1)) == pytest.approx(0.8 / 3)
 
 
+
+def test_rigidity_is_zero_for_a_rigid_turn_and_counts_centres_that_orbit_without_turning():
+    T0 = torch.tensor([[0.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0]])  # each one's nearest neighbour is 1 away along x
+    R0 = torch.eye(3).expand(3, 3, 3)
+    quarter = torch.tensor([[0.0, -1, 0], [1.0, 0, 0], [0, 0, 1.0]])  # 90 degrees about z
+    Tt = T0 @ quarter.T + torch.tensor([0.5, 0.0, 0.0])
+    assert float(losses.loss_rigid(T0, R0, Tt, quarter @ R0, k=1)) == pytest.approx(0.0, abs=1e-6)
+    # the same orbit with the primitives' own rotations held: every offset (+-1, 0, 0) became (0, +-1, 0)
+    assert float(losses.loss_rigid(T0, R0, Tt, R0, k=1)) == pytest.approx(math.sqrt(2), abs=1e-6)
+    assert float(losses.loss_rigid(T0[:1], R0[:1], Tt[:1], R0[:1], k=4)) == 0.0  # no neighbour, no term
+
 def _scene(n, seed, opaque=False, corner=False, behind=False):
     g = torch.Generator().manual_seed(seed)
     means = (torch.rand(n, 3, generator=g) - 0.5)
