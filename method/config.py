@@ -54,8 +54,9 @@ class LossConfig:
     vol: float = 0.05
     smooth: float = 1.0
     # Ours: L_rigid (losses.loss_rigid), each primitive's k nearest canonical neighbours keep their
-    # offset in its frame. Off in both presets: at 0.1 it made the door's leaf primitives turn with the
-    # leaf and lowered EPE on three objects, delta_0.10 not (docs/2026-12-23b-making-primitives-turn.md).
+    # offset in its frame. Off in both presets (the records predate it): at 0.1 it made the door's leaf
+    # primitives turn with the leaf, lowered EPE on four of five screens and raised the orbit cube's
+    # delta_0.10 0.614 -> 0.748 (docs/2026-12-23b-making-primitives-turn.md).
     rigid: float = 0.0
     rigid_k: int = 4
     trans: float = 0.5
