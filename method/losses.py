@@ -75,9 +75,9 @@ def loss_rigid(T0: torch.Tensor, R0: torch.Tensor, Tt: torch.Tensor, Rt: torch.T
     if k < 1:
         return T0.new_zeros(())
     with torch.no_grad():
-        nn = torch.cdist(T0, T0).topk(k + 1, largest=False).indices[:, 1:]  # [K, k], self excluded
-    rel0 = T0[nn] - T0[:, None]
-    relt = Tt[nn] - Tt[:, None]
+        nbr = torch.cdist(T0, T0).topk(k + 1, largest=False).indices[:, 1:]  # [K, k], self excluded
+    rel0 = T0[nbr] - T0[:, None]
+    relt = Tt[nbr] - Tt[:, None]
     turn = Rt @ R0.transpose(-1, -2)
     return (relt - torch.einsum("kij,knj->kni", turn, rel0)).norm(dim=-1).mean()
 

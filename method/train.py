@@ -142,9 +142,10 @@ class Trainer:
             L["range"] = cfg.loss.range * losses.loss_range(posed.T, self._box, cfg.loss.range_pad)
         if cfg.loss.vol > 0 and (stage == "warmup" or (stage == "main" and main_progress < cfg.loss.vol_until)):
             L["vol"] = cfg.loss.vol * losses.loss_vol(m.prims.e, m.prims.log_scale.exp())
+        R = rotation_6d_to_matrix(posed.rot6d)
         if cfg.loss.over > 0:
-            L["over"] = cfg.loss.over * losses.loss_over(self._inside_points(posed), posed.T,
-                                                         rotation_6d_to_matrix(posed.rot6d), m.prims.e, m.prims.scale, m.prims.opacity)
+            L["over"] = cfg.loss.over * losses.loss_over(self._inside_points(posed.T, R), posed.T, R, m.prims.e,
+                                                         m.prims.scale, m.prims.opacity)
         if stage != "warmup":
             dt = 1.0 / max(len(d.times) - 1, 1)
             ts = [min(max(t + k * dt, 0.0), 1.0) for k in (-1, 0, 1)]
@@ -153,8 +154,8 @@ class Trainer:
             rots = torch.stack([m.posed_rotation(o[1]) for o in offs])
             L["smooth"] = cfg.loss.smooth * losses.loss_smooth(dTs, rots)
             if cfg.loss.rigid > 0:
-                L["rigid"] = cfg.loss.rigid * losses.loss_rigid(m.prims.T, rotation_6d_to_matrix(m.prims.rot6d), posed.T,
-                                                                 rotation_6d_to_matrix(posed.rot6d), cfg.loss.rigid_k)
+                L["rigid"] = cfg.loss.rigid * losses.loss_rigid(m.prims.T, rotation_6d_to_matrix(m.prims.rot6d), posed.T, R,
+                                                                 cfg.loss.rigid_k)
             if cfg.loss.trans > 0 and stage == "main" and main_progress < cfg.loss.trans_until:
                 L["trans"] = cfg.loss.trans * losses.loss_trans(posed.dT)
             if m.cfg.deform:
@@ -180,12 +181,11 @@ class Trainer:
                 return int(allowed[self.rng.integers(len(allowed))])
         return int(self.rng.integers(len(self.data.times)))
 
-    def _inside_points(self, posed) -> torch.Tensor:
-        """cfg.loss.over_points random points inside each posed primitive, world [K * n, 3]."""
+    def _inside_points(self, T: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
+        """cfg.loss.over_points random points inside each primitive posed at T [K, 3], R [K, 3, 3], world [K * n, 3]."""
         m = self.model
         local = sample_inside(m.prims.e, m.prims.scale, self.cfg.loss.over_points, None)
-        R = rotation_6d_to_matrix(posed.rot6d)
-        return (torch.einsum("kij,knj->kni", R, local) + posed.T[:, None]).reshape(-1, 3).detach()
+        return (torch.einsum("kij,knj->kni", R, local) + T[:, None]).reshape(-1, 3).detach()
 
     def step(self) -> dict[str, float]:
         if self._stage != self.stage():

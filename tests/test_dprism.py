@@ -186,7 +186,6 @@ def test_losses_on_hand_made_cases():
     assert float(losses.loss_range(torch.tensor([inside, out_x, out_xy]), box, 0.1)) == pytest.approx(0.8 / 3)
 
 
-
 def test_rigidity_is_zero_for_a_rigid_turn_and_counts_centres_that_orbit_without_turning():
     T0 = torch.tensor([[0.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0]])  # each one's nearest neighbour is 1 away along x
     R0 = torch.eye(3).expand(3, 3, 3)
@@ -196,6 +195,25 @@ def test_rigidity_is_zero_for_a_rigid_turn_and_counts_centres_that_orbit_without
     # the same orbit with the primitives' own rotations held: every offset (+-1, 0, 0) became (0, +-1, 0)
     assert float(losses.loss_rigid(T0, R0, Tt, R0, k=1)) == pytest.approx(math.sqrt(2), abs=1e-6)
     assert float(losses.loss_rigid(T0[:1], R0[:1], Tt[:1], R0[:1], k=4)) == 0.0  # no neighbour, no term
+
+
+def test_trainer_adds_the_rigidity_term_only_when_weighted(tiny_door, tmp_path):
+    off = tiny_trainer(tiny_door, tmp_path / "off", (1, 2, 0))
+    on = tiny_trainer(tiny_door, tmp_path / "on", (1, 2, 0), loss={"rigid": 0.1})
+    assert "rigid" not in off.step() and "rigid" not in off.step()  # warm-up, then main
+    assert "rigid" not in on.step()  # no motion terms in the warm-up
+    first = on.step()  # the zero-initialised heads leave every primitive in place: nothing to break yet
+    assert first["rigid"] == pytest.approx(0.0, abs=1e-7)
+    net = on.model.deform
+    with torch.no_grad():  # the step has moved the heads: set them to one shared shift, still rigid
+        for p in (net.d_T.weight, net.d_R.weight, net.d_R.bias):
+            p.zero_()
+        net.d_T.bias.copy_(torch.tensor([0.3, 0.0, 0.0]))
+    assert float(on.losses(0)["rigid"]) == pytest.approx(0.0, abs=1e-6)
+    with torch.no_grad():
+        net.d_T.weight[0].fill_(1.0)  # the x shift now differs between primitives
+    assert float(on.losses(0)["rigid"]) > 1e-3
+
 
 def _scene(n, seed, opaque=False, corner=False, behind=False):
     g = torch.Generator().manual_seed(seed)
