@@ -209,10 +209,10 @@ def test_trainer_adds_the_rigidity_term_only_when_weighted(tiny_door, tmp_path):
         for p in (net.d_T.weight, net.d_R.weight, net.d_R.bias):
             p.zero_()
         net.d_T.bias.copy_(torch.tensor([0.3, 0.0, 0.0]))
-    assert float(on.losses(0)["rigid"]) == pytest.approx(0.0, abs=1e-6)
+    assert float(on.losses(0)["rigid"].detach()) == pytest.approx(0.0, abs=1e-6)
     with torch.no_grad():
         net.d_T.weight[0].fill_(1.0)  # the x shift now differs between primitives
-    assert float(on.losses(0)["rigid"]) > 1e-3
+    assert float(on.losses(0)["rigid"].detach()) > 1e-3
 
 
 def _scene(n, seed, opaque=False, corner=False, behind=False):
