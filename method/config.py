@@ -53,14 +53,6 @@ class LossConfig:
     parsi: float = 0.1
     vol: float = 0.05
     smooth: float = 1.0
-    # Ours: L_rigid (losses.loss_rigid), each primitive's k nearest canonical neighbours keep their
-    # offset in its frame. Off in both presets: at 0.1 it turned the door's leaf primitives with the
-    # leaf and raised the orbit cube's delta_0.10 0.614 -> 0.748, but on the orbit door it holds the
-    # leaf to the frame (0.561 -> 0.471, 0.527 at 0.03), and on the hemisphere's six it moved
-    # delta_0.10 by 0.005 at most (docs/2026-12-23b-making-primitives-turn.md,
-    # docs/2026-12-23c-local-rigidity-as-the-preset.md).
-    rigid: float = 0.0
-    rigid_k: int = 4
     trans: float = 0.5
     back: float = 0.01
     range: float = 0.0  # ours: L_range (losses.loss_range), on in the cpu preset where training uses crops

@@ -66,23 +66,6 @@ def loss_smooth(dT: torch.Tensor, rot6d: torch.Tensor) -> torch.Tensor:
     return (a1 - a0).abs().mean() + so3_angle(d1 @ d0.transpose(-1, -2)).mean()
 
 
-def loss_rigid(T0: torch.Tensor, R0: torch.Tensor, Tt: torch.Tensor, Rt: torch.Tensor, k: int) -> torch.Tensor:
-    """Local rigidity (ours, after Luiten et al., Dynamic 3D Gaussians, 3DV 2024), on primitives:
-    each primitive i and its k nearest canonical neighbours j should keep their offset in i's frame,
-    L = mean_ij || (T_j,t - T_i,t) - R_i,t R_i,0^T (T_j,0 - T_i,0) || (a norm, not squared: the same
-    pull at any separation, so pairs across a part boundary hold the parts together where many
-    primitives straddle it, as on the orbit door). T [K, 3] centres, R [K, 3, 3] rotations."""
-    k = min(k, T0.shape[0] - 1)
-    if k < 1:
-        return T0.new_zeros(())
-    with torch.no_grad():
-        nbr = torch.cdist(T0, T0).topk(k + 1, largest=False).indices[:, 1:]  # [K, k], self excluded
-    rel0 = T0[nbr] - T0[:, None]
-    relt = Tt[nbr] - Tt[:, None]
-    turn = Rt @ R0.transpose(-1, -2)
-    return (relt - torch.einsum("kij,knj->kni", turn, rel0)).norm(dim=-1).mean()
-
-
 def loss_trans(dT: torch.Tensor) -> torch.Tensor:
     """L_trans = (1/3) sum |dT| per primitive, averaged: mean |dT|."""
     return dT.abs().mean()

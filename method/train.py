@@ -42,9 +42,12 @@ def load_resizable(module: torch.nn.Module, state: dict) -> None:
 # Options removed from the code: (section, the switch, the value at which it was off, the settings
 # that only mattered when it was on). A checkpoint written with the switch off reloads; one trained
 # with it on is refused, its setting named. The tracking stage measured no gain over the growing
-# window (docs/2026-12-22b-the-orbit-with-the-new-preset.md).
+# window (docs/2026-12-22b-the-orbit-with-the-new-preset.md); local rigidity between primitives held
+# the orbit door's leaf to its frame, with neighbours by distance or by motion group
+# (docs/2026-12-23c-local-rigidity-as-the-preset.md, docs/2026-12-23d-rigidity-within-motion-groups.md).
 REMOVED_OPTIONS = [("train", "track_iters", 0, ("track_lr", "track_lr_rotation", "track_rigid", "track_neighbours",
-                                                "track_window", "track_velocity", "track_fit_iters", "track_fit_lr"))]
+                                                "track_window", "track_velocity", "track_fit_iters", "track_fit_lr")),
+                   ("loss", "rigid", 0.0, ("rigid_k",))]
 
 
 def with_new_defaults(config: dict) -> dict:
@@ -142,8 +145,8 @@ class Trainer:
             L["range"] = cfg.loss.range * losses.loss_range(posed.T, self._box, cfg.loss.range_pad)
         if cfg.loss.vol > 0 and (stage == "warmup" or (stage == "main" and main_progress < cfg.loss.vol_until)):
             L["vol"] = cfg.loss.vol * losses.loss_vol(m.prims.e, m.prims.log_scale.exp())
-        R = rotation_6d_to_matrix(posed.rot6d)
         if cfg.loss.over > 0:
+            R = rotation_6d_to_matrix(posed.rot6d)
             L["over"] = cfg.loss.over * losses.loss_over(self._inside_points(posed.T, R), posed.T, R, m.prims.e,
                                                          m.prims.scale, m.prims.opacity)
         if stage != "warmup":
@@ -153,9 +156,6 @@ class Trainer:
             dTs = torch.stack([o[0] for o in offs])
             rots = torch.stack([m.posed_rotation(o[1]) for o in offs])
             L["smooth"] = cfg.loss.smooth * losses.loss_smooth(dTs, rots)
-            if cfg.loss.rigid > 0:
-                L["rigid"] = cfg.loss.rigid * losses.loss_rigid(m.prims.T, rotation_6d_to_matrix(m.prims.rot6d), posed.T, R,
-                                                                 cfg.loss.rigid_k)
             if cfg.loss.trans > 0 and stage == "main" and main_progress < cfg.loss.trans_until:
                 L["trans"] = cfg.loss.trans * losses.loss_trans(posed.dT)
             if m.cfg.deform:

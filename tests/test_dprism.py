@@ -186,35 +186,6 @@ def test_losses_on_hand_made_cases():
     assert float(losses.loss_range(torch.tensor([inside, out_x, out_xy]), box, 0.1)) == pytest.approx(0.8 / 3)
 
 
-def test_rigidity_is_zero_for_a_rigid_turn_and_counts_centres_that_orbit_without_turning():
-    T0 = torch.tensor([[0.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0]])  # each one's nearest neighbour is 1 away along x
-    R0 = torch.eye(3).expand(3, 3, 3)
-    quarter = torch.tensor([[0.0, -1, 0], [1.0, 0, 0], [0, 0, 1.0]])  # 90 degrees about z
-    Tt = T0 @ quarter.T + torch.tensor([0.5, 0.0, 0.0])
-    assert float(losses.loss_rigid(T0, R0, Tt, quarter @ R0, k=1)) == pytest.approx(0.0, abs=1e-6)
-    # the same orbit with the primitives' own rotations held: every offset (+-1, 0, 0) became (0, +-1, 0)
-    assert float(losses.loss_rigid(T0, R0, Tt, R0, k=1)) == pytest.approx(math.sqrt(2), abs=1e-6)
-    assert float(losses.loss_rigid(T0[:1], R0[:1], Tt[:1], R0[:1], k=4)) == 0.0  # no neighbour, no term
-
-
-def test_trainer_adds_the_rigidity_term_only_when_weighted(tiny_door, tmp_path):
-    off = tiny_trainer(tiny_door, tmp_path / "off", (1, 2, 0))
-    on = tiny_trainer(tiny_door, tmp_path / "on", (1, 2, 0), loss={"rigid": 0.1})
-    assert "rigid" not in off.step() and "rigid" not in off.step()  # warm-up, then main
-    assert "rigid" not in on.step()  # no motion terms in the warm-up
-    first = on.step()  # the zero-initialised heads leave every primitive in place: nothing to break yet
-    assert first["rigid"] == pytest.approx(0.0, abs=1e-7)
-    net = on.model.deform
-    with torch.no_grad():  # the step has moved the heads: set them to one shared shift, still rigid
-        for p in (net.d_T.weight, net.d_R.weight, net.d_R.bias):
-            p.zero_()
-        net.d_T.bias.copy_(torch.tensor([0.3, 0.0, 0.0]))
-    assert float(on.losses(0)["rigid"].detach()) == pytest.approx(0.0, abs=1e-6)
-    with torch.no_grad():
-        net.d_T.weight[0].fill_(1.0)  # the x shift now differs between primitives
-    assert float(on.losses(0)["rigid"].detach()) > 1e-3
-
-
 def _scene(n, seed, opaque=False, corner=False, behind=False):
     g = torch.Generator().manual_seed(seed)
     means = (torch.rand(n, 3, generator=g) - 0.5)
@@ -395,13 +366,16 @@ def test_a_checkpoint_of_another_version_or_configuration_is_refused_by_name(tin
         Trainer(cfg, data, tmp_path, progress=False).try_resume()
     # written with an option since removed: reloads where it was off, is refused where it was on
     removed = {"track_iters": 0, "track_lr": 2e-3, "track_fit_iters": 1000}
-    older = {**ckpt, "config": {**ckpt["config"], "train": {**ckpt["config"]["train"], **removed}}}
+    older = {**ckpt, "config": {**ckpt["config"], "train": {**ckpt["config"]["train"], **removed},
+                                "loss": {**ckpt["config"]["loss"], "rigid": 0.0, "rigid_k": 4}}}
     torch.save(older, tmp_path / "checkpoint.pt")
     assert Trainer(cfg, data, tmp_path, progress=False).try_resume()
-    older["config"]["train"]["track_iters"] = 10
-    torch.save(older, tmp_path / "checkpoint.pt")
-    with pytest.raises(ValueError, match=r"train.track_iters: 10 -> unset"):
-        Trainer(cfg, data, tmp_path, progress=False).try_resume()
+    for section, key, on, change in (("train", "track_iters", 10, r"train.track_iters: 10 -> unset"),
+                                     ("loss", "rigid", 0.1, r"loss.rigid: 0.1 -> unset")):
+        bad = {**older, "config": {**older["config"], section: {**older["config"][section], key: on}}}
+        torch.save(bad, tmp_path / "checkpoint.pt")
+        with pytest.raises(ValueError, match=change):
+            Trainer(cfg, data, tmp_path, progress=False).try_resume()
     ckpt["version"] = CHECKPOINT_VERSION - 1
     torch.save(ckpt, tmp_path / "checkpoint.pt")
     with pytest.raises(ValueError, match=f"checkpoint version {CHECKPOINT_VERSION - 1}.*this code reads {CHECKPOINT_VERSION}"):
