@@ -13,7 +13,7 @@ from .deformation import DeformNetwork
 from .gaussians import BoundGaussians
 from .primitives import Primitives
 from .render import Camera, front_facing, render_gaussians, render_silhouette
-from .rotation import rotation_6d_to_matrix
+from .rotation import matrix_to_rotation_6d, rotation_6d_to_matrix, se3_exp
 
 
 
@@ -21,8 +21,8 @@ from .rotation import rotation_6d_to_matrix
 class Posed:
     T: torch.Tensor  # [K, 3] observation-space translation
     rot6d: torch.Tensor  # [K, 6]
-    dT: torch.Tensor  # [K, 3]
-    dR: torch.Tensor  # [K, 6] the network's rotation offset
+    dT: torch.Tensor  # [K, 3] T minus the canonical centre
+    dR: torch.Tensor  # [K, 6] the network's rotation output
     vertices: torch.Tensor  # [K, V, 3] world vertices
 
 
@@ -30,6 +30,8 @@ class DPrism(nn.Module):
     def __init__(self, cfg: ModelConfig, motion_range: np.ndarray, n_frames: int, rng: np.random.Generator):
         super().__init__()
         self.cfg = replace(cfg)  # a copy: adaptive control updates K here, not in the run configuration
+        if cfg.motion not in ("offset", "se3"):
+            raise ValueError(f"unknown D-Prism model.motion {cfg.motion!r} (offset or se3)")
         if cfg.gs_neighbours not in ("sphere", "shape"):
             raise ValueError(f"unknown D-Prism model.gs_neighbours {cfg.gs_neighbours!r} (sphere or shape)")
         self.prims = Primitives.random_init(cfg.n_primitives, motion_range, cfg.s_scene, rng, cfg.ico_level)
@@ -55,14 +57,23 @@ class DPrism(nn.Module):
         T = self.prims.T.detach()
         return self.deform(T, torch.tensor(float(t), device=T.device))
 
-    def posed_rotation(self, dR: torch.Tensor) -> torch.Tensor:
-        """Observation-space 6D rotations [K, 6]: the paper's R + dR (the 6D vectors add)."""
-        return self.prims.rot6d + dR
+    def apply_offsets(self, dT: torch.Tensor, dR: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(T [K, 3], rot6d [K, 6], T - canonical T) posed by the network's outputs. `motion=offset`
+        (the paper): T + dT and the 6D vectors add, R + dR. `motion=se3`: (dR[:3], dT) is a twist
+        and the primitive's pose is left-multiplied by its exponential, so a part that turns about a
+        joint is one twist for all its primitives, and a primitive turns with its centre's orbit."""
+        if self.cfg.motion == "se3":
+            M = se3_exp(dR[:, :3], dT)
+            T = torch.einsum("kij,kj->ki", M[:, :3, :3], self.prims.T) + M[:, :3, 3]
+            rot6d = matrix_to_rotation_6d(M[:, :3, :3] @ rotation_6d_to_matrix(self.prims.rot6d))
+            return T, rot6d, T - self.prims.T
+        return self.prims.T + dT, self.prims.rot6d + dR, dT
 
     def pose_params(self, t: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """(T [K, 3], rot6d [K, 6], dT [K, 3], dR) in observation space at t, without the meshes."""
         dT, dR = self.offsets(t)
-        return self.prims.T + dT, self.posed_rotation(dR), dT, dR
+        T, rot6d, dT_posed = self.apply_offsets(dT, dR)
+        return T, rot6d, dT_posed, dR
 
     def pose(self, t: float) -> Posed:
         T, rot6d, dT, dR = self.pose_params(t)

@@ -20,6 +20,18 @@ def matrix_to_rotation_6d(m: torch.Tensor) -> torch.Tensor:
     return m[..., :2, :].reshape(m.shape[:-2] + (6,))
 
 
+def se3_exp(omega: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """The SE(3) exponential of twists (omega [..., 3] radians, v [..., 3]) -> [..., 4, 4]. A turn
+    by theta about the unit axis a through the point p is the twist (theta a, theta p x a): both
+    halves scale with the angle, so every point of a rigid part shares one twist (Nerfies' SE(3) field)."""
+    xi = torch.zeros(omega.shape[:-1] + (4, 4), dtype=omega.dtype, device=omega.device)
+    wx, wy, wz = omega.unbind(-1)
+    xi[..., 0, 1], xi[..., 0, 2], xi[..., 1, 2] = -wz, wy, -wx
+    xi[..., 1, 0], xi[..., 2, 0], xi[..., 2, 1] = wz, -wy, wx
+    xi[..., :3, 3] = v
+    return torch.linalg.matrix_exp(xi)
+
+
 def so3_angle(m: torch.Tensor) -> torch.Tensor:
     """Rotation angle |log_SO3(m)| in radians, [..., 3, 3] -> [...]; atan2 form, stable near 0."""
     skew = torch.stack([m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1)

@@ -152,11 +152,38 @@ def test_rotation_offsets_add_as_6d_vectors(tiny_door):
     from method.model import DPrism
     seq = load_sequence(tiny_door)
     model = DPrism(replace(preset("cpu", "door").model, n_primitives=3), seq.motion_range, len(seq.times), np.random.default_rng(0))
-    torch.testing.assert_close(rotation_6d_to_matrix(model.posed_rotation(torch.zeros(3, 6))),
-                               rotation_6d_to_matrix(model.prims.rot6d))
-    dR = torch.randn(3, 6)
-    torch.testing.assert_close(model.posed_rotation(dR), model.prims.rot6d + dR)
+    T, rot6d, dT = model.apply_offsets(torch.zeros(3, 3), torch.zeros(3, 6))
+    torch.testing.assert_close(rotation_6d_to_matrix(rot6d), rotation_6d_to_matrix(model.prims.rot6d))
+    dT, dR = torch.randn(3, 3), torch.randn(3, 6)
+    T, rot6d, dT_posed = model.apply_offsets(dT, dR)
+    torch.testing.assert_close(rot6d, model.prims.rot6d + dR)
+    torch.testing.assert_close(T, model.prims.T + dT)
+    torch.testing.assert_close(dT_posed, dT)
     assert model.pose(0.3).dR.shape == (3, 6)
+
+
+def test_se3_motion_turns_each_primitive_about_the_twists_axis(tiny_door):
+    """motion=se3: the twist (theta a, theta p x a) turns a primitive by theta about the axis a
+    through p: its centre goes to Rz (T - p) + p and its rotation to Rz R, for every primitive alike."""
+    from dataclasses import replace
+
+    from dynprim_bench.sequence import load_sequence
+    from method.model import DPrism
+    seq = load_sequence(tiny_door)
+    model = DPrism(replace(preset("cpu", "door").model, n_primitives=3, motion="se3"), seq.motion_range, len(seq.times),
+                   np.random.default_rng(0))
+    T, rot6d, dT = model.apply_offsets(torch.zeros(3, 3), torch.zeros(3, 6))
+    torch.testing.assert_close(T, model.prims.T)
+    torch.testing.assert_close(rotation_6d_to_matrix(rot6d), rotation_6d_to_matrix(model.prims.rot6d))
+    theta, a, p = np.pi / 2, torch.tensor([0.0, 0.0, 1.0]), torch.tensor([0.3, -0.2, 0.0])
+    omega, v = (theta * a).expand(3, 3), (theta * torch.cross(p, a, dim=0)).expand(3, 3)
+    T, rot6d, dT = model.apply_offsets(v.contiguous(), torch.cat([omega, torch.zeros(3, 3)], 1))
+    Rz = torch.tensor([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    torch.testing.assert_close(T, (model.prims.T - p) @ Rz.T + p, atol=1e-5, rtol=0)
+    torch.testing.assert_close(rotation_6d_to_matrix(rot6d), Rz @ rotation_6d_to_matrix(model.prims.rot6d), atol=1e-5, rtol=0)
+    torch.testing.assert_close(dT, T - model.prims.T)
+    with pytest.raises(ValueError, match="model.motion"):
+        DPrism(replace(preset("cpu", "door").model, motion="screw"), seq.motion_range, len(seq.times), np.random.default_rng(0))
 
 
 def test_losses_on_hand_made_cases():
