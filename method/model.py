@@ -24,6 +24,7 @@ class Posed:
     dT: torch.Tensor  # [K, 3] T minus the canonical centre
     dR: torch.Tensor  # [K, 6] the network's rotation output
     vertices: torch.Tensor  # [K, V, 3] world vertices
+    offsets: tuple[torch.Tensor, torch.Tensor] | None = None  # the network's (dT, dR) at t, as apply_offsets reads them
 
 
 class DPrism(nn.Module):
@@ -76,8 +77,9 @@ class DPrism(nn.Module):
         return T, rot6d, dT_posed, dR
 
     def pose(self, t: float) -> Posed:
-        T, rot6d, dT, dR = self.pose_params(t)
-        return Posed(T, rot6d, dT, dR, self.prims.world_vertices(T, rot6d))
+        dT, dR = self.offsets(t)
+        T, rot6d, moved = self.apply_offsets(dT, dR)
+        return Posed(T, rot6d, moved, dR, self.prims.world_vertices(T, rot6d), (dT, dR))
 
     def inverse_offset(self, T_obs: torch.Tensor, t: float) -> torch.Tensor:
         """The inverse network's dT: canonical T = T_obs - dT_back."""

@@ -152,9 +152,9 @@ class Trainer:
         if stage != "warmup":
             dt = 1.0 / max(len(d.times) - 1, 1)
             ts = [min(max(t + k * dt, 0.0), 1.0) for k in (-1, 0, 1)]
-            offs = [m.pose_params(x)[1:3] if x != t else (posed.rot6d, posed.dT) for x in ts]
-            rots = torch.stack([o[0] for o in offs])
-            dTs = torch.stack([o[1] for o in offs])
+            posed_at = [m.apply_offsets(*(m.offsets(x) if x != t else posed.offsets)) for x in ts]
+            rots = torch.stack([p[1] for p in posed_at])
+            dTs = torch.stack([p[2] for p in posed_at])
             L["smooth"] = cfg.loss.smooth * losses.loss_smooth(dTs, rots)
             if cfg.loss.trans > 0 and stage == "main" and main_progress < cfg.loss.trans_until:
                 L["trans"] = cfg.loss.trans * losses.loss_trans(posed.dT)
