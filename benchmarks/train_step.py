@@ -3,10 +3,12 @@
     python benchmarks/train_step.py [--data data/door]      # builds a 200-frame door at 200 px if absent
     python benchmarks/train_step.py --data data/door --preset paper --backends cpp   # the paper's schedule
     python benchmarks/train_step.py --data data/pliers --object pliers --backends cpp   # 50 primitives
+    python benchmarks/train_step.py --data data/door --backends cpp --options '{"model": {"motion": "se3"}}'
 """
 from __future__ import annotations
 
 import argparse
+import json
 import tempfile
 import time
 from pathlib import Path
@@ -25,13 +27,16 @@ def main() -> None:
     p.add_argument("--object", default="door", help="whose per-object settings (K, N_gs, s_scene) the preset takes")
     p.add_argument("--backends", nargs="+", default=["cpp", "torch"])
     p.add_argument("--steps", type=int, default=0, help="timed steps per stage (default: 10 compiled, 4 PyTorch)")
+    p.add_argument("--options", default="{}", help="D-Prism options over the preset, JSON (as method.* overrides nest)")
     args = p.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         root = args.data if args.data and args.data.is_dir() else build_sequence(
             Path(tmp) / args.object, BuildConfig(frames=200, resolution=200, test_views=2), object_name=args.object, progress=False)
         seq = load_sequence(root)
         for backend in args.backends:
-            cfg = apply_overrides(preset(args.preset, args.object), {"train": {"backend": backend}})
+            options = json.loads(args.options)
+            options["train"] = {**options.get("train", {}), "backend": backend}
+            cfg = apply_overrides(preset(args.preset, args.object), options)
             tr = Trainer(cfg, TrainingData.from_sequence(seq, cfg.train.resolution, crop=cfg.train.crop), Path(tmp) / backend, progress=False)
             if tr.backend != backend:
                 print(f"{backend}: unavailable")

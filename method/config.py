@@ -35,7 +35,7 @@ class ModelConfig:
     net_width: int = 256
     k_pos: int = 10
     k_time: int = 6
-    motion: str = "offset"  # offset: the paper's T + dT, R + dR; se3: the outputs are a twist (model.DPrism.apply_offsets)
+    se3: bool = False  # False: the paper's T + dT, R + dR; True: the outputs are a twist (ours; model.DPrism.apply_offsets)
     # Where each Gaussian's "three nearest fixed centres" (its frame and dmax) are found: "shape",
     # on the current superquadrics, again every gs_neighbours_every iterations (see
     # BoundGaussians.refresh_neighbours), or "sphere", once on the unit icosphere (measured worse:

@@ -31,8 +31,6 @@ class DPrism(nn.Module):
     def __init__(self, cfg: ModelConfig, motion_range: np.ndarray, n_frames: int, rng: np.random.Generator):
         super().__init__()
         self.cfg = replace(cfg)  # a copy: adaptive control updates K here, not in the run configuration
-        if cfg.motion not in ("offset", "se3"):
-            raise ValueError(f"unknown D-Prism model.motion {cfg.motion!r} (offset or se3)")
         if cfg.gs_neighbours not in ("sphere", "shape"):
             raise ValueError(f"unknown D-Prism model.gs_neighbours {cfg.gs_neighbours!r} (sphere or shape)")
         self.prims = Primitives.random_init(cfg.n_primitives, motion_range, cfg.s_scene, rng, cfg.ico_level)
@@ -59,11 +57,11 @@ class DPrism(nn.Module):
         return self.deform(T, torch.tensor(float(t), device=T.device))
 
     def apply_offsets(self, dT: torch.Tensor, dR: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(T [K, 3], rot6d [K, 6], T - canonical T) posed by the network's outputs. `motion=offset`
-        (the paper): T + dT and the 6D vectors add, R + dR. `motion=se3`: (dR[:3], dT) is a twist
+        """(T [K, 3], rot6d [K, 6], T - canonical T) posed by the network's outputs. The paper's
+        form: T + dT and the 6D vectors add, R + dR. `se3=True` (ours): (dR[:3], dT) is a twist
         and the primitive's pose is left-multiplied by its exponential, so a part that turns about a
         joint is one twist for all its primitives, and a primitive turns with its centre's orbit."""
-        if self.cfg.motion == "se3":
+        if self.cfg.se3:
             M = se3_exp(dR[:, :3], dT)
             T = torch.einsum("kij,kj->ki", M[:, :3, :3], self.prims.T) + M[:, :3, 3]
             rot6d = matrix_to_rotation_6d(M[:, :3, :3] @ rotation_6d_to_matrix(self.prims.rot6d))

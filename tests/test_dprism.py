@@ -163,14 +163,14 @@ def test_rotation_offsets_add_as_6d_vectors(tiny_door):
 
 
 def test_se3_motion_turns_each_primitive_about_the_twists_axis(tiny_door):
-    """motion=se3: the twist (theta a, theta p x a) turns a primitive by theta about the axis a
+    """se3=True: the twist (theta a, theta p x a) turns a primitive by theta about the axis a
     through p: its centre goes to Rz (T - p) + p and its rotation to Rz R, for every primitive alike."""
     from dataclasses import replace
 
     from dynprim_bench.sequence import load_sequence
     from method.model import DPrism
     seq = load_sequence(tiny_door)
-    model = DPrism(replace(preset("cpu", "door").model, n_primitives=3, motion="se3"), seq.motion_range, len(seq.times),
+    model = DPrism(replace(preset("cpu", "door").model, n_primitives=3, se3=True), seq.motion_range, len(seq.times),
                    np.random.default_rng(0))
     T, rot6d, dT = model.apply_offsets(torch.zeros(3, 3), torch.zeros(3, 6))
     torch.testing.assert_close(T, model.prims.T)
@@ -182,8 +182,16 @@ def test_se3_motion_turns_each_primitive_about_the_twists_axis(tiny_door):
     torch.testing.assert_close(T, (model.prims.T - p) @ Rz.T + p, atol=1e-5, rtol=0)
     torch.testing.assert_close(rotation_6d_to_matrix(rot6d), Rz @ rotation_6d_to_matrix(model.prims.rot6d), atol=1e-5, rtol=0)
     torch.testing.assert_close(dT, T - model.prims.T)
-    with pytest.raises(ValueError, match="model.motion"):
-        DPrism(replace(preset("cpu", "door").model, motion="screw"), seq.motion_range, len(seq.times), np.random.default_rng(0))
+
+
+def test_se3_training_turns_through_the_rotation_heads_first_three_outputs(tiny_door, tmp_path):
+    """Trained with se3=True, the network's rotation head learns omega = dR[:3] (rows 0-2 leave zero)
+    and its other three outputs, which the twist does not read, get no gradient (stay zero)."""
+    tr = tiny_trainer(tiny_door, tmp_path / "run", model={"se3": True})
+    tr.run()
+    head = tr.model.deform.d_R.weight
+    assert head[:3].abs().max() > 0 and head[3:].abs().max() == 0
+    assert all(torch.isfinite(p).all() for p in tr.model.parameters())
 
 
 def test_losses_on_hand_made_cases():
