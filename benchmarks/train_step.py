@@ -3,7 +3,7 @@
     python benchmarks/train_step.py [--data data/door]      # builds a 200-frame door at 200 px if absent
     python benchmarks/train_step.py --data data/door --preset paper --backends cpp   # the paper's schedule
     python benchmarks/train_step.py --data data/pliers --object pliers --backends cpp   # 50 primitives
-    python benchmarks/train_step.py --data data/door --backends cpp --options '{"model": {"motion": "se3"}}'
+    python benchmarks/train_step.py --data data/door --backends cpp --options '{"model": {"se3": true}}'
 """
 from __future__ import annotations
 
