@@ -153,6 +153,8 @@ def test_rotation_offsets_add_as_6d_vectors(tiny_door):
     seq = load_sequence(tiny_door)
     model = DPrism(replace(preset("cpu", "door").model, n_primitives=3), seq.motion_range, len(seq.times), np.random.default_rng(0))
     T, rot6d, dT = model.apply_offsets(torch.zeros(3, 3), torch.zeros(3, 6))
+    torch.testing.assert_close(T, model.prims.T)
+    torch.testing.assert_close(dT, torch.zeros(3, 3))
     torch.testing.assert_close(rotation_6d_to_matrix(rot6d), rotation_6d_to_matrix(model.prims.rot6d))
     dT, dR = torch.randn(3, 3), torch.randn(3, 6)
     T, rot6d, dT_posed = model.apply_offsets(dT, dR)
