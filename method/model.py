@@ -61,12 +61,14 @@ class DPrism(nn.Module):
             return self.deform(T, tt)
         # The field's central differences along each primitive's first two axes, over its mean
         # half-size: where the field turns a part about a joint, they turn the primitive with it.
+        # They pass no gradient: trained through them, the field went flat and its last layer died
+        # (docs/2026-12-24c-a-primitive-turns-with-the-field.md), so the field learns from the centres alone.
         K = T.shape[0]
         axes = rotation_6d_to_matrix(self.prims.rot6d.detach())[:, :, :2].transpose(1, 2)  # [K, 2, 3] world
         step = self.prims.scale.detach().mean(-1)[:, None, None]
         probes = torch.cat([T[:, None], T[:, None] + step * axes, T[:, None] - step * axes], 1)  # [K, 5, 3]
         dT_all = self.deform(probes.reshape(-1, 3), tt)[0].reshape(K, 5, 3)
-        diffs = (dT_all[:, 1:3] - dT_all[:, 3:5]) / (2 * step)
+        diffs = ((dT_all[:, 1:3] - dT_all[:, 3:5]) / (2 * step)).detach()
         return dT_all[:, 0], diffs.reshape(K, 6)
 
     def apply_offsets(self, dT: torch.Tensor, dR: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
