@@ -36,7 +36,6 @@ class ModelConfig:
     k_pos: int = 10
     k_time: int = 6
     se3: bool = False  # False: the paper's T + dT, R + dR; True: the outputs are a twist (ours; model.DPrism.apply_offsets)
-    field_turn: bool = False  # True: a primitive turns as the network's translation field bends across it (ours; DPrism.offsets)
     # Where each Gaussian's "three nearest fixed centres" (its frame and dmax) are found: "shape",
     # on the current superquadrics, again every gs_neighbours_every iterations (see
     # BoundGaussians.refresh_neighbours), or "sphere", once on the unit icosphere (measured worse:

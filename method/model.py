@@ -33,8 +33,6 @@ class DPrism(nn.Module):
         self.cfg = replace(cfg)  # a copy: adaptive control updates K here, not in the run configuration
         if cfg.gs_neighbours not in ("sphere", "shape"):
             raise ValueError(f"unknown D-Prism model.gs_neighbours {cfg.gs_neighbours!r} (sphere or shape)")
-        if cfg.se3 and cfg.field_turn:
-            raise ValueError("D-Prism model.se3 and model.field_turn are two forms of the motion: set one")
         self.prims = Primitives.random_init(cfg.n_primitives, motion_range, cfg.s_scene, rng, cfg.ico_level)
         self.gaussians = BoundGaussians(self.prims.faces, cfg.n_gs, cfg.n_primitives, cfg.sh_degree, rng, self.prims.ico_vertices)
         self.deform = DeformNetwork(cfg.net_depth, cfg.net_width, cfg.k_pos, cfg.k_time)
@@ -56,40 +54,18 @@ class DPrism(nn.Module):
         # it (measured: door delta_0.10 0.917 -> 0.956, chest 0.514 -> 0.553; the centres then move
         # only by their own gradient, not by bending the network's input).
         T = self.prims.T.detach()
-        tt = torch.tensor(float(t), device=T.device)
-        if not self.cfg.field_turn:
-            return self.deform(T, tt)
-        # The field's central differences along each primitive's first two axes, over its mean
-        # half-size: where the field turns a part about a joint, they turn the primitive with it.
-        # They pass no gradient: trained through them, the field went flat and its last layer died
-        # (docs/2026-12-24c-a-primitive-turns-with-the-field.md), so the field learns from the centres alone.
-        K = T.shape[0]
-        axes = rotation_6d_to_matrix(self.prims.rot6d.detach())[:, :, :2].transpose(1, 2)  # [K, 2, 3] world
-        step = self.prims.scale.detach().mean(-1)[:, None, None]
-        probes = torch.cat([T[:, None], T[:, None] + step * axes, T[:, None] - step * axes], 1)  # [K, 5, 3]
-        dT_all = self.deform(probes.reshape(-1, 3), tt)[0].reshape(K, 5, 3)
-        diffs = ((dT_all[:, 1:3] - dT_all[:, 3:5]) / (2 * step)).detach()
-        return dT_all[:, 0], diffs.reshape(K, 6)
+        return self.deform(T, torch.tensor(float(t), device=T.device))
 
     def apply_offsets(self, dT: torch.Tensor, dR: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(T [K, 3], rot6d [K, 6], T - canonical T) posed by the network's outputs. The paper's
         form: T + dT and the 6D vectors add, R + dR. `se3=True` (ours): (dR[:3], dT) is a twist
         and the primitive's pose is left-multiplied by its exponential, so a part that turns about a
-        joint is one twist for all its primitives, and a primitive turns with its centre's orbit.
-        `field_turn=True` (ours): dR holds the field's differences along the primitive's first two
-        axes (offsets), and the primitive turns to the frame of its moved axes."""
+        joint is one twist for all its primitives, and a primitive turns with its centre's orbit."""
         if self.cfg.se3:
             M = se3_exp(dR[:, :3], dT)
             T = torch.einsum("kij,kj->ki", M[:, :3, :3], self.prims.T) + M[:, :3, 3]
             rot6d = matrix_to_rotation_6d(M[:, :3, :3] @ rotation_6d_to_matrix(self.prims.rot6d))
             return T, rot6d, T - self.prims.T
-        if self.cfg.field_turn:
-            Rc = rotation_6d_to_matrix(self.prims.rot6d)
-            moved_axes = Rc.detach()[:, :, :2].transpose(1, 2) + dR.reshape(-1, 2, 3)  # images of axes 1, 2
-            turned = rotation_6d_to_matrix(moved_axes.reshape(-1, 6)).transpose(1, 2)  # their frame, as columns
-            # the turn is composed with the canonical rotation, so that the rotation keeps its gradient
-            R = turned @ Rc.detach().transpose(1, 2) @ Rc
-            return self.prims.T + dT, matrix_to_rotation_6d(R), dT
         return self.prims.T + dT, self.prims.rot6d + dR, dT
 
     def pose_params(self, t: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:

@@ -196,38 +196,6 @@ def test_se3_training_turns_through_the_rotation_heads_first_three_outputs(tiny_
     assert all(torch.isfinite(p).all() for p in tr.model.parameters())
 
 
-def test_field_turn_turns_each_primitive_with_a_rotating_field(tiny_door):
-    """field_turn=True: where the network's translation field is a quarter turn Rz about an axis
-    through p (dT(x) = Rz (x - p) + p - x), each primitive's centre goes to Rz (T - p) + p and its
-    rotation to Rz R, although the rotation head outputs nothing."""
-    from dataclasses import replace
-
-    from dynprim_bench.sequence import load_sequence
-    from method.model import DPrism
-    seq = load_sequence(tiny_door)
-    model = DPrism(replace(preset("cpu", "door").model, n_primitives=3, field_turn=True), seq.motion_range,
-                   len(seq.times), np.random.default_rng(0))
-    Rz, p = torch.tensor([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]), torch.tensor([0.3, -0.2, 0.0])
-    model.deform.forward = lambda x, t: ((x - p) @ Rz.T + p - x, torch.zeros(len(x), 6))
-    posed = model.pose(0.5)
-    torch.testing.assert_close(posed.T, (model.prims.T - p) @ Rz.T + p, atol=1e-5, rtol=0)
-    torch.testing.assert_close(rotation_6d_to_matrix(posed.rot6d), Rz @ rotation_6d_to_matrix(model.prims.rot6d),
-                               atol=1e-5, rtol=0)
-    model.deform.forward = lambda x, t: (torch.zeros_like(x), torch.zeros(len(x), 6))
-    torch.testing.assert_close(rotation_6d_to_matrix(model.pose(0.5).rot6d), rotation_6d_to_matrix(model.prims.rot6d))
-
-
-def test_field_turn_training_passes_gradient_to_the_canonical_rotations(tiny_door, tmp_path):
-    """Trained with field_turn=True, the rotation head gets no gradient (stays zero) and the
-    canonical rotations still learn."""
-    tr = tiny_trainer(tiny_door, tmp_path / "run", model={"field_turn": True})
-    before = tr.model.prims.rot6d.detach().clone()
-    tr.run()
-    assert tr.model.deform.d_R.weight.abs().max() == 0
-    assert not torch.equal(tr.model.prims.rot6d.detach(), before)
-    assert all(torch.isfinite(p).all() for p in tr.model.parameters())
-
-
 def test_losses_on_hand_made_cases():
     img = torch.rand(16, 16, 3)
     assert float(losses.loss_gs(img, img)) == pytest.approx(0.0, abs=1e-6)
