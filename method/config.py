@@ -82,6 +82,10 @@ class TrainConfig:
     # > 0: the warm-up sees only frames with t <= track_still, and the main stage's frames t <= a
     # bound that grows linearly from track_still to 1 over this fraction of the main stage (ours).
     grow_window: float = 0.0
+    # > 0: while the window grows, this share of the main stage's draws comes from its newest frames
+    # (t > bound - window_front_width), so each frame is fitted soon after it is admitted (ours).
+    window_front: float = 0.0
+    window_front_width: float = 0.05
     track_still: float = 0.1  # the start taken as still: the window's first bound (named for the removed tracking stage; records hold it)
     ckpt_every: int = 1_000
     log_every: int = 50

@@ -174,12 +174,16 @@ class Trainer:
         return t.track_still + (1.0 - t.track_still) * min(progress, 1.0)
 
     def sample_frame(self) -> int:
-        bound = self.time_bound()
+        bound, t = self.time_bound(), self.cfg.train
+        times = np.asarray(self.data.times)
         if bound < 1.0:
-            allowed = np.flatnonzero(np.asarray(self.data.times) <= bound)
+            allowed = np.flatnonzero(times <= bound)
             if len(allowed):
+                if t.window_front > 0 and self.stage() == "main" and self.rng.random() < t.window_front:
+                    newest = allowed[times[allowed] > bound - t.window_front_width]
+                    allowed = newest if len(newest) else allowed
                 return int(allowed[self.rng.integers(len(allowed))])
-        return int(self.rng.integers(len(self.data.times)))
+        return int(self.rng.integers(len(times)))
 
     def _inside_points(self, T: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
         """cfg.loss.over_points random points inside each primitive posed at T [K, 3], R [K, 3, 3], world [K * n, 3]."""
