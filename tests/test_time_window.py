@@ -44,3 +44,11 @@ def test_window_front_draws_its_share_from_the_newest_frames_of_the_growing_wind
     old = sum(times[half.sample_frame()] <= bound - 0.3 for _ in range(2000)) / 2000
     share_old = np.mean(times[times <= bound] <= bound - 0.3)
     assert abs(old - 0.5 * share_old) < 0.05  # half the draws are uniform over the window
+
+
+def test_window_front_leaves_the_warm_up_draws_alone(tiny_door, tmp_path):
+    plain = tiny_trainer(tiny_door, tmp_path / "plain", (4, 10, 0), grow_window=0.5, track_still=0.5)
+    front = tiny_trainer(tiny_door, tmp_path / "front", (4, 10, 0), grow_window=0.5, track_still=0.5,
+                         window_front=1.0, window_front_width=0.1)
+    plain.iteration = front.iteration = 2  # warm-up: frames t <= 0.5, uniform, the same random numbers
+    assert [plain.sample_frame() for _ in range(50)] == [front.sample_frame() for _ in range(50)]
