@@ -146,17 +146,23 @@ def preset(name: str, object_name: str | None = None) -> DPrismConfig:
         # Primitives start at s_scene 0.1 (not the paper's per-object 0.1-0.4) with no L_vol, whose
         # price on a thin primitive is more than the mask loss a sunglasses temple is worth at 64 px:
         # only then does the warm-up's state hold the temples (docs/2026-12-19-thin-parts-and-tracking.md).
-        model = ModelConfig(n_primitives=K if object_name in CPU_KEEPS_PAPER_K else CPU_START, n_gs=120, s_scene=0.1, ico_level=1, sh_degree=1, net_width=128, gs_neighbours="shape")
+        # se3: the network's rotation and translation outputs are one twist, so a primitive turns
+        # about an axis through the part rather than its own centre (with window_front below: the
+        # hemisphere cube 0.770 -> 0.819, the orbit door 0.561 -> 0.808;
+        # docs/2026-12-24e-frontier-draws-and-se3-follow-the-cube.md).
+        model = ModelConfig(n_primitives=K if object_name in CPU_KEEPS_PAPER_K else CPU_START, n_gs=120, s_scene=0.1, ico_level=1, sh_degree=1, net_width=128, gs_neighbours="shape",
+                            se3=True)
         # A short schedule needs faster rates; opacities move 15x slower than shapes so that
         # primitives settle before the mask and parsimony losses fade them. The warm-up fits the
         # frames with t <= 0.05, and the main stage's frames widen from there to all of them over
         # its first 60 %, so each new frame starts near one already fitted (sunglasses delta_0.10
         # 0.835 -> 0.94; L_trans, which held primitives still early, is not needed then;
-        # docs/2026-12-22-a-growing-time-window.md).
+        # docs/2026-12-22-a-growing-time-window.md). Half of the draws while it widens come from its
+        # newest 5 % (window_front), so a new frame is fitted before the next ones are admitted.
         train = TrainConfig(resolution=64, crop=1.2, warmup_iters=2_000, main_iters=6_000, refine_iters=100,
                             lr_primitive=5e-3, lr_opacity_scale=OPACITY_LR_SCALE, lr_deform=1e-3, lr_sh=1e-2, lr_gaussian=1e-2,
                             refine_lr_scale=0.1, control_every=250, ckpt_every=250, log_every=25, backend="auto",
-                            track_still=0.05, grow_window=0.6)
+                            track_still=0.05, grow_window=0.6, window_front=0.5)
         loss = LossConfig(over_points=32, vol=0.0, vol_until=0.0, trans=0.0, range=1.0)
         # The paper's tau_g = 4e-5 is on 3DGS screen-space gradients at 800 px; the clone rule here
         # sees world-space centre gradients of a 64 px loss, whose median is ~2e-3 on the door:

@@ -120,6 +120,12 @@ def test_cpu_preset_starts_at_25_primitives_but_the_door_the_paper_preset_keeps_
     assert [preset("paper", o).model.n_primitives for o in objects] == [50, 50, 25, 20, 10, 10]
 
 
+def test_the_cpu_preset_reads_a_twist_and_draws_from_the_window_front_the_paper_preset_neither():
+    cpu, paper = preset("cpu", "door"), preset("paper", "door")
+    assert (cpu.model.se3, cpu.train.window_front) == (True, 0.5)
+    assert (paper.model.se3, paper.train.window_front) == (False, 0.0)
+
+
 def test_cpu_preset_opacities_cannot_fade_to_the_prune_threshold_within_its_schedule():
     # Adam moves a logit by at most ~lr per step; from the initial 0.9, crossing tau_alpha takes
     # (logit(0.9) - logit(tau_alpha)) / lr steps, which must exceed the whole warm-up + main schedule.
@@ -146,12 +152,13 @@ def test_zero_dT_head_leaves_primitives_in_place(tiny_door):
 
 
 def test_rotation_offsets_add_as_6d_vectors(tiny_door):
+    """se3=False (the paper's form; the cpu preset reads a twist): T + dT and rot6d + dR."""
     from dataclasses import replace
 
     from dynprim_bench.sequence import load_sequence
     from method.model import DPrism
     seq = load_sequence(tiny_door)
-    model = DPrism(replace(preset("cpu", "door").model, n_primitives=3), seq.motion_range, len(seq.times), np.random.default_rng(0))
+    model = DPrism(replace(preset("cpu", "door").model, n_primitives=3, se3=False), seq.motion_range, len(seq.times), np.random.default_rng(0))
     T, rot6d, dT = model.apply_offsets(torch.zeros(3, 3), torch.zeros(3, 6))
     torch.testing.assert_close(T, model.prims.T)
     torch.testing.assert_close(dT, torch.zeros(3, 3))
@@ -571,7 +578,7 @@ def test_the_network_sees_the_canonical_centres_without_gradient(tiny_door):
     from dynprim_bench.sequence import load_sequence
     from method.model import DPrism
     seq = load_sequence(tiny_door)
-    model = DPrism(replace(preset("cpu", "door").model, n_primitives=3), seq.motion_range, len(seq.times), np.random.default_rng(0))
+    model = DPrism(replace(preset("cpu", "door").model, n_primitives=3, se3=False), seq.motion_range, len(seq.times), np.random.default_rng(0))
     torch.nn.init.normal_(model.deform.d_T.weight)  # a network that moves things
     T, _, dT, _ = model.pose_params(0.4)
     dT.sum().backward(retain_graph=True)

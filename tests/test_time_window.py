@@ -47,7 +47,7 @@ def test_window_front_draws_its_share_from_the_newest_frames_of_the_growing_wind
 
 
 def test_window_front_leaves_the_warm_up_draws_alone(tiny_door, tmp_path):
-    plain = tiny_trainer(tiny_door, tmp_path / "plain", (4, 10, 0), grow_window=0.5, track_still=0.5)
+    plain = tiny_trainer(tiny_door, tmp_path / "plain", (4, 10, 0), grow_window=0.5, track_still=0.5, window_front=0.0)
     front = tiny_trainer(tiny_door, tmp_path / "front", (4, 10, 0), grow_window=0.5, track_still=0.5,
                          window_front=1.0, window_front_width=0.1)
     plain.iteration = front.iteration = 2  # warm-up: frames t <= 0.5, uniform, the same random numbers
