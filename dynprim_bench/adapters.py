@@ -72,6 +72,13 @@ class Method:
         """Anything worth recording in metrics.json (iterations, wall time, ...)."""
         return {}
 
+    @classmethod
+    def config_as_today(cls, config: dict) -> dict:
+        """A configuration an older record holds (`info()["config"]`) with the options added since
+        set to what the method did before them, so that records of different dates compare setting by
+        setting. Default: as written."""
+        return config
+
 
 _REGISTRY: dict[str, Any] = {
     "oracle": "baselines.oracle:Oracle",

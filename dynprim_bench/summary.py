@@ -17,6 +17,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
+from .adapters import method_class
 from .errors import BenchmarkError
 from .io import write_text
 from .leaderboard import PAPER_REGIME, check_one_dataset, load_records, paper_rows
@@ -53,8 +54,14 @@ def _minutes(record: dict) -> str:
 
 
 def _settings(record: dict) -> dict:
-    """The method's own configuration (method_info.config) as {"section.key": value}."""
-    return flat_settings((record.get("method_info") or {}).get("config") or {})
+    """The method's own configuration (method_info.config) as {"section.key": value}, with the
+    options added since the record was written filled in by the method (`Method.config_as_today`)."""
+    config = (record.get("method_info") or {}).get("config") or {}
+    try:
+        config = method_class(record.get("method", "")).config_as_today(config)
+    except BenchmarkError:
+        pass  # a method not installed here: compare the settings as written
+    return flat_settings(config)
 
 
 def _show(value) -> str:
@@ -63,8 +70,8 @@ def _show(value) -> str:
 
 def config_differences(record: dict, reference: dict) -> list[str]:
     """`key=value (reference's value)` for every setting of the method's own configuration in which
-    `record` differs from `reference`, sorted by key. Settings only one record has are left out: the
-    other was written before the option existed."""
+    `record` differs from `reference`, sorted by key. Settings only one record has (after the method
+    filled in what it added since) are left out."""
     a, b = _settings(record), _settings(reference)
     return [f"{k}={_show(a[k])} ({_show(b[k])})" for k in sorted(set(a) & set(b)) if a[k] != b[k]]
 

@@ -32,7 +32,7 @@ from .data import TrainingData
 from .primitives import inside_outside
 from .render import Camera
 from .rotation import rotation_6d_to_matrix
-from .train import Trainer
+from .train import Trainer, with_new_defaults
 
 ALIVE_OPACITY = 0.3  # primitives below the pruning threshold do not take part in the answers
 BINDING_VIEWS = 200  # training views the silhouette binding checks (every n // 200-th: all of a 200-frame build)
@@ -280,6 +280,10 @@ class DPrismMethod(Method):
 
     def render(self, c2w, intrinsics, width, height, time):
         return self.render_at(c2w, intrinsics, width, height, time)
+
+    @classmethod
+    def config_as_today(cls, config: dict) -> dict:
+        return with_new_defaults(config)
 
     def info(self) -> dict:
         log = getattr(self.trainer.controller, "log", [])

@@ -64,6 +64,19 @@ def test_an_orbit_run_trained_otherwise_than_the_hemisphere_run_is_named(results
         "door: train.lr_opacity_scale=0.1 (0.06667), train.main_iters=4000 (6000).")
 
 
+def test_an_option_an_older_record_predates_counts_as_what_the_method_did_before_it(results):
+    """D-Prism fills an option added since a record was written with its dataclass default (what
+    the code did before the option), so an older orbit run is named beside a hemisphere run with it on."""
+    hemi = results / "dprism" / "door" / "metrics.json"
+    record = json.loads(hemi.read_text())
+    record["method_info"]["config"] = {"model": {"n_gs": 120, "se3": True}, "train": {"window_front": 0.0}}
+    hemi.write_text(json.dumps(record))
+    _record(results, "dprism", {"EPE": 0.124}, regime="orbit", method_info={"config": {"model": {"n_gs": 120}, "train": {}}})
+    assert _tables(results)["orbit"].splitlines()[-1] == (
+        "Trained with another configuration than the hemisphere run (that run's value in brackets): "
+        "door: model.se3=False (True).")  # window_front: 0.0 is its default, no difference
+
+
 def test_readme_blocks_are_replaced_and_the_text_around_them_kept(results, tmp_path):
     readme = tmp_path / "README.md"
     readme.write_text("intro\n<!-- summary:hemisphere -->\nold\n<!-- /summary:hemisphere -->\nmiddle\n"
