@@ -12,6 +12,7 @@ from .rotation import rotation_6d_to_matrix
 
 E_MIN, E_MAX = 0.1, 1.9  # DBW bounds the shape exponents with a sigmoid
 EPS = 1e-6
+F_NEAR_MAX = 1e30  # float32's max is 3.4e38; b^p log b stays finite below this for every b^p in f
 
 
 def icosphere(level: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -68,15 +69,17 @@ def log_inside_outside(x_local: torch.Tensor, e: torch.Tensor, s: torch.Tensor) 
 def radial_sdf(x_local: torch.Tensor, e: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
     """Radial Euclidean distance approximation of the signed distance (negative inside):
     |x| (1 - f^(-e1/2)) (Jaklic et al.); x_local [K, N, 3] -> [K, N]. Where f's float32 terms
-    have an infinite derivative, f^(-e1/2) comes from log_inside_outside; elsewhere from f
-    itself, as before (the same numbers)."""
+    (or their derivatives) leave float32, f^(-e1/2) comes from log_inside_outside; elsewhere
+    from f itself."""
     e1, e2 = e[:, None, 0], e[:, None, 1]
     with torch.no_grad():
         xz, f = _inside_outside_terms(x_local, e, s)
-        # f overflows (a far point of a thin, box-like primitive), or xz^(e2/e1) with e2 < e1 is
-        # taken at an xz that underflowed (a point near the primitive's y axis): both have an
-        # infinite local derivative, and 0 x inf is NaN even where a clamp passes no gradient
-        hazard = ~torch.isfinite(f) | ((e2 < e1) & (xz < 1e-30))
+        # f or xz overflows or comes near float32's max (a far point of a thin, box-like
+        # primitive: there a power's derivative, b^p log b, overflows though b^p does not), or
+        # xz^(e2/e1) with e2 < e1 is taken at an xz that underflowed (a point near the
+        # primitive's y axis): each has an infinite local derivative, and 0 x inf is NaN even
+        # where a clamp passes no gradient
+        hazard = ~(f <= F_NEAR_MAX) | (xz > F_NEAR_MAX) | ((e2 < e1) & (xz < 1e-30))
     # the hazardous entries' plain branch gets a harmless point (q = 1), so that it stays finite
     safe = torch.where(hazard[..., None], s[:, None, :].expand_as(x_local), x_local)
     plain = inside_outside(safe, e, s).clamp_min(EPS) ** (-e1 / 2)

@@ -700,6 +700,8 @@ def test_gt_motion_loss_script_equals_the_trained_loss_when_no_primitive_carries
 @pytest.mark.parametrize("e, x", [
     ((0.1, 0.1), (2.0, 0.5, 0.0)),  # box-like, a point 200 x its width away: f ~ e^106 > float32's max
     ((0.75, 0.18), (0.0, 0.01, 0.0)),  # on the y axis: |x/s1|^(2/e2) underflows to 0, and e2/e1 < 1
+    # the orbit chair's iteration 4837: f = 6e37 is finite, but d f / d(e2/e1) = f log xz = 3.6e38 is not
+    ((0.12083811, 1.8289387), (1.8815249, 0.0042102, 2.4183350)),
 ])
 def test_radial_sdf_has_a_finite_gradient_where_the_inside_outside_terms_leave_float32(e, x):
     from method.losses import loss_over
@@ -717,14 +719,14 @@ def test_radial_sdf_has_a_finite_gradient_where_the_inside_outside_terms_leave_f
 
 
 def test_radial_sdf_is_the_plain_formula_wherever_that_is_finite():
-    from method.primitives import EPS, radial_sdf
+    from method.primitives import EPS, F_NEAR_MAX, radial_sdf
 
     gen = torch.Generator().manual_seed(0)
     e = 0.1 + 1.8 * torch.rand(4, 2, generator=gen)
     s = 0.05 + torch.rand(4, 3, generator=gen)
     x = torch.randn(4, 50, 3, generator=gen)
     f = inside_outside(x, e, s)
-    assert torch.isfinite(f).all()
+    assert (f <= F_NEAR_MAX).all()
     assert torch.equal(radial_sdf(x, e, s), x.norm(dim=-1) * (1 - f.clamp_min(EPS) ** (-e[:, None, 0] / 2)))
 
 
