@@ -718,7 +718,7 @@ def test_radial_sdf_has_a_finite_gradient_where_the_inside_outside_terms_leave_f
     assert torch.isfinite(e.grad).all() and torch.isfinite(s.grad).all()
 
 
-def test_radial_sdf_is_the_plain_formula_wherever_that_is_finite():
+def test_radial_sdf_is_the_plain_formula_wherever_f_is_far_below_float32s_max():
     from method.primitives import EPS, F_NEAR_MAX, radial_sdf
 
     gen = torch.Generator().manual_seed(0)
