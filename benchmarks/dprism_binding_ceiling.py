@@ -7,6 +7,11 @@ explains the part: the score of a binding that got the parts right and used the 
 each. Both read GT, so they are ceilings reported beside the score, never the score.
 
     python benchmarks/dprism_binding_ceiling.py --data data/door --run runs/dprism/door [--options JSON]
+        [--out results/dprism/door/binding_ceiling.json]
+
+With --out the rows are also written as JSON (binding_ceiling.json beside a record's metrics.json:
+`python -m dynprim_bench.summary` then shows the per-part ceiling beside each shortfall, when the
+file's adapter row reproduces the record's score, i.e. it read the record's run).
 """
 from __future__ import annotations
 
@@ -19,7 +24,7 @@ import numpy as np
 from dynprim_bench.adapters import TrackQuery, make_method
 from dynprim_bench.harness import TrackingConfig
 from dynprim_bench.metrics import tracking
-from dynprim_bench.sequence import load_sequence
+from dynprim_bench.sequence import dataset_fingerprint, load_sequence
 
 
 def candidate_tracks(poses: np.ndarray, canonical: int, points: np.ndarray, owners: np.ndarray) -> np.ndarray:
@@ -58,12 +63,26 @@ def scores(pred: np.ndarray, gt: np.ndarray) -> dict:
     return {"EPE": tracking.epe(err), "delta_0.05": tracking.delta_3d(err, 0.05), "delta_0.10": tracking.delta_3d(err, 0.10)}
 
 
+def ceiling_record(data: Path, n_points: int, rows: dict) -> dict:
+    """What --out writes: the rows keyed adapter / per_point_oracle / per_part_oracle, with the
+    sequence folder they were computed on (name and dataset fingerprint, as a metrics.json has them)."""
+    from dynprim_bench.names import SCHEMA_VERSION
+
+    keys = {"adapter binding": "adapter", "per-point oracle (reads GT)": "per_point_oracle",
+            "per-part oracle (reads GT)": "per_part_oracle"}
+    return {"schema_version": SCHEMA_VERSION, "reads_gt": True, "n_points": n_points,
+            "note": "oracle bindings read GT: ceilings to report beside the score, never the score",
+            "sequence": {"name": Path(data).name, "fingerprint": dataset_fingerprint(data)},
+            "rows": {keys[name]: r for name, r in rows.items()}}
+
+
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--data", type=Path, required=True)
     p.add_argument("--run", type=Path, required=True, help="work folder of a finished dprism run")
     p.add_argument("--options", type=json.loads, default={}, help="D-Prism options the run was made with (JSON)")
     p.add_argument("--n-points", type=int, default=TrackingConfig.n_points)
+    p.add_argument("--out", type=Path, help="also write the rows as JSON here (results/dprism/<sequence>/binding_ceiling.json)")
     args = p.parse_args()
     seq = load_sequence(args.data)
     method = make_method("dprism", progress=False, seed=0, **args.options)
@@ -82,6 +101,9 @@ def main() -> None:
         rows["per-part oracle (reads GT)"] = scores(candidate_tracks(poses, c, gt[c], part_oracle_owners(errors, labels)), gt)
     for name, r in rows.items():
         print(f"{name:28s} EPE {r['EPE']:.4f}  delta_0.05 {r['delta_0.05']:.4f}  delta_0.10 {r['delta_0.10']:.4f}")
+    if args.out:
+        from dynprim_bench.io import write_json
+        print(f"{write_json(ceiling_record(args.data, cfg.n_points, rows), args.out)}: the rows as JSON")
 
 
 if __name__ == "__main__":

@@ -141,6 +141,37 @@ STILL_EPE = 1e-6  # a part whose `static` EPE is below this does not move
 DRIFT_EPE = 0.02  # a still part the method moves by more than this on average drifts
 FOLLOWED_EPE = 0.05  # a moving part with an EPE at most this is followed
 PAPER_REGIME_DELTA = 0.9  # issue 21's per-object delta_0.10 bar on the paper's regime
+CEILING_FILE = "binding_ceiling.json"  # benchmarks/dprism_binding_ceiling.py --out, beside a metrics.json
+SAME_SCORE = 5e-5  # a ceiling file's adapter delta_0.10 this close to the record's read the record's run
+
+
+def binding_ceiling(record: dict) -> dict | None:
+    """The oracle-binding rows (benchmarks/dprism_binding_ceiling.py --out) beside a record's
+    metrics.json, or None where there is none or it was computed from another build or another
+    run (its adapter row does not reproduce the record's delta_0.10)."""
+    import json
+
+    path = Path(record.get("_path", "")).parent / CEILING_FILE
+    if not record.get("_path") or not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text())
+        rows, fingerprint = data["rows"], data["sequence"]["fingerprint"]
+        same = abs(rows["adapter"]["delta_0.10"] - record["metrics"]["delta_0.10"]) <= SAME_SCORE
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise BenchmarkError(f"{path}: not a file of benchmarks/dprism_binding_ceiling.py --out ({exc})") from None
+    return rows if same and fingerprint == (record.get("sequence") or {}).get("fingerprint") else None
+
+
+def ceiling_reading(rows: dict | None, bar: float) -> str:
+    """What the per-part oracle binding (each GT part moved by the one learned primitive motion that
+    fits it best; it reads GT) says of a shortfall: above the bar, the learned motions would pass
+    bound right and the binding falls short; at or under it, the motions themselves do."""
+    part = (rows or {}).get("per_part_oracle")
+    if part is None:
+        return "–"
+    verdict = "binding falls short" if part["delta_0.10"] > bar else "motion falls short"
+    return f"{part['delta_0.10']:.3f}: {verdict}"
 
 
 def part_readings(method_parts: dict, static_parts: dict) -> list[str]:
@@ -167,9 +198,11 @@ def shortfall_table(records: list[dict], regime: str, method: str = "dprism") ->
     """Markdown: the objects on which the method falls short of issue 21's bars on `regime`
     (delta_0.10 not above `static`'s, or under 0.9 on the paper's regime, or EPE not below both
     `static` and `rigid`), with each GT
-    part's EPE beside `static`'s and what that says (part_readings)."""
+    part's EPE beside `static`'s and what that says (part_readings), and the per-part binding
+    ceiling where one was computed from the record's run (ceiling_reading)."""
     rows = _by_key(records)
-    lines = ["| object | falls short on | per-part EPE, method (static): reading |", "|---|---|---|"]
+    lines = ["| object | falls short on | per-part EPE, method (static): reading | per-part oracle binding "
+             "delta_0.10 (reads GT) |", "|---|---|---|---|"]
     for obj in OBJECTS:
         ours, static, rigid = (rows.get((m, obj, regime)) for m in (method, *BASELINES))
         if ours is None or static is None or rigid is None:
@@ -187,7 +220,9 @@ def shortfall_table(records: list[dict], regime: str, method: str = "dprism") ->
                          f"{min(s['EPE'], r['EPE']):.3f}")
         if short:
             parts = part_readings(ours.get("per_part_EPE") or {}, static.get("per_part_EPE") or {})
-            lines.append(f"| {obj} | {'; '.join(short)} | {'; '.join(parts) or '–'} |")
+            bar = max(s["delta_0.10"], PAPER_REGIME_DELTA if regime == PAPER_REGIME else 0.0)
+            lines.append(f"| {obj} | {'; '.join(short)} | {'; '.join(parts) or '–'} | "
+                         f"{ceiling_reading(binding_ceiling(ours), bar)} |")
     return "\n".join(lines) if len(lines) > 2 else "None: every object is above both bars."
 
 
@@ -200,7 +235,12 @@ def shortfall_report(records: list[dict], method: str = "dprism") -> str:
            "not below both `static`'s and `rigid`'s. A part's "
            f"`static` EPE is what holding it still costs (0 for a part that does not move); a moving part is "
            f"\"followed\" at a method EPE of at most {FOLLOWED_EPE}, \"not followed\" at 90% or more of `static`'s, "
-           f"and a still part \"drifts\" when the method moves it more than {DRIFT_EPE} on average.", ""]
+           f"and a still part \"drifts\" when the method moves it more than {DRIFT_EPE} on average. "
+           "The last column is the ceiling of `benchmarks/dprism_binding_ceiling.py --out` on the record's own run "
+           "(it reads GT, so it is never a score): each GT part moved by the learned primitive motion that fits it "
+           f"best. Above the bar (`static`'s delta_0.10; on the {PAPER_REGIME} also {PAPER_REGIME_DELTA}), the learned "
+           "motions would pass if the points were bound right (the binding falls short); at or below it, they would "
+           "not (the motion falls short).", ""]
     for regime in REGIMES:
         if regime in have:
             out += [f"## {regime}", "", shortfall_table(records, regime, method), ""]

@@ -5,7 +5,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from dprism_binding_ceiling import candidate_tracks, oracle_owners, part_oracle_owners, primitive_errors  # noqa: E402
+from dprism_binding_ceiling import (candidate_tracks, ceiling_record, oracle_owners, part_oracle_owners,  # noqa: E402
+                                    primitive_errors)
 
 
 def test_per_point_and_per_part_oracles_pick_the_motions_that_explain_the_gt_tracks():
@@ -27,3 +28,16 @@ def test_per_point_and_per_part_oracles_pick_the_motions_that_explain_the_gt_tra
     assert oracle_owners(errors).tolist() == [0, 0, 1, 1, 0]
     # part 1 with primitive 1: errors 0, 0, 1.0 (mean 1/3); with primitive 0: 0.5, 0.5, 0.5
     assert part_oracle_owners(errors, labels).tolist() == [0, 0, 1, 1, 1]
+
+
+def test_the_json_it_writes_names_the_build_the_way_a_metrics_record_does(tmp_path):
+    from dynprim_bench.sequence import dataset_fingerprint
+
+    folder = tmp_path / "door-orbit"
+    folder.mkdir()
+    (folder / "meta.json").write_text('{"schema_version": "1.0"}')
+    rows = {"adapter binding": {"delta_0.10": 0.5}, "per-part oracle (reads GT)": {"delta_0.10": 0.8}}
+    out = ceiling_record(folder, 1000, rows)
+    assert out["sequence"] == {"name": "door-orbit", "fingerprint": dataset_fingerprint(folder)}
+    assert out["rows"] == {"adapter": {"delta_0.10": 0.5}, "per_part_oracle": {"delta_0.10": 0.8}}
+    assert out["reads_gt"] is True and out["n_points"] == 1000

@@ -127,4 +127,44 @@ def test_shortfall_lists_only_objects_below_a_bar_with_the_reason(results):
     records, _ = load_records(results, None)
     assert shortfall_table(records, "orbit").splitlines()[2] == (
         "| door | EPE 0.165 >= rigid 0.143 | frame 0.019 (0.000): still, held; "
-        "leaf 0.240 (0.282): partly followed (85% of static's error) |")
+        "leaf 0.240 (0.282): partly followed (85% of static's error) | – |")  # no ceiling file: a dash
+
+
+def _ceiling(results, adapter_delta, part_delta, fingerprint="orbit", name="door-orbit"):
+    rows = {"adapter": {"EPE": 0.1646, "delta_0.10": adapter_delta}, "per_part_oracle": {"EPE": 0.05, "delta_0.10": part_delta}}
+    (results / "dprism" / name / "binding_ceiling.json").write_text(json.dumps(
+        {"rows": rows, "sequence": {"name": name, "fingerprint": fingerprint}}))
+
+
+@pytest.mark.parametrize("adapter_delta, part_delta, fingerprint, reading", [
+    (0.4745, 0.6, "orbit", "0.600: binding falls short"),  # above static's 0.4708: right motions, wrong binding
+    (0.47453, 0.4708, "orbit", "0.471: motion falls short"),  # at static's: not even bound by GT
+    (0.5, 0.6, "orbit", "–"),  # its adapter row is not the record's score: another run
+    (0.4745, 0.6, "another build", "–")])
+def test_a_shortfall_row_reads_the_binding_ceiling_of_the_records_own_run(results, adapter_delta, part_delta,
+                                                                          fingerprint, reading):
+    from dynprim_bench.leaderboard import load_records
+    from dynprim_bench.summary import shortfall_table
+
+    _record(results, "static", {"EPE": 0.1856, "delta_0.10": 0.4708}, regime="orbit")
+    _record(results, "rigid", {"EPE": 0.1433, "delta_0.10": 0.436}, regime="orbit")
+    _record(results, "dprism", {"EPE": 0.1646, "delta_0.10": 0.4745}, regime="orbit")
+    _ceiling(results, adapter_delta, part_delta, fingerprint)
+    row = shortfall_table(load_records(results, None)[0], "orbit").splitlines()[2]
+    assert row.endswith(f" | {reading} |")
+
+
+def test_the_paper_regimes_ceiling_bar_is_0_9_and_a_broken_ceiling_file_is_named(results):
+    from dynprim_bench.leaderboard import load_records
+    from dynprim_bench.summary import shortfall_table
+
+    record = results / "dprism" / "door" / "metrics.json"
+    data = json.loads(record.read_text())
+    data["metrics"]["delta_0.10"] = 0.85  # above static's 0.4708, under 0.9: listed
+    record.write_text(json.dumps(data))
+    _ceiling(results, 0.85, 0.89, "hemisphere", "door")
+    row = shortfall_table(load_records(results, None)[0], "hemisphere").splitlines()[2]
+    assert row.endswith(" | 0.890: motion falls short |")  # 0.89 beats static's 0.47 but not 0.9
+    (results / "dprism" / "door" / "binding_ceiling.json").write_text("{}")
+    with pytest.raises(BenchmarkError, match="door/binding_ceiling.json: not a file of benchmarks/dprism_binding_ceiling.py"):
+        shortfall_table(load_records(results, None)[0], "hemisphere")
