@@ -11,6 +11,7 @@ each table lives between `<!-- summary:<name> -->` and `<!-- /summary:<name> -->
 """
 from __future__ import annotations
 
+import json
 import re
 import sys
 from pathlib import Path
@@ -149,8 +150,6 @@ def binding_ceiling(record: dict) -> dict | None:
     """The oracle-binding rows (benchmarks/dprism_binding_ceiling.py --out) beside a record's
     metrics.json, or None where there is none or it was computed from another build or another
     run (its adapter row does not reproduce the record's delta_0.10)."""
-    import json
-
     path = Path(record.get("_path", "")).parent / CEILING_FILE
     if not record.get("_path") or not path.is_file():
         return None
