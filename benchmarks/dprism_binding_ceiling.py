@@ -63,17 +63,18 @@ def scores(pred: np.ndarray, gt: np.ndarray) -> dict:
     return {"EPE": tracking.epe(err), "delta_0.05": tracking.delta_3d(err, 0.05), "delta_0.10": tracking.delta_3d(err, 0.10)}
 
 
+ROW_LABELS = {"adapter": "adapter binding", "per_point_oracle": "per-point oracle (reads GT)",
+              "per_part_oracle": "per-part oracle (reads GT)"}  # the rows' JSON keys and printed names
+
+
 def ceiling_record(data: Path, n_points: int, rows: dict) -> dict:
-    """What --out writes: the rows keyed adapter / per_point_oracle / per_part_oracle, with the
-    sequence folder they were computed on (name and dataset fingerprint, as a metrics.json has them)."""
+    """What --out writes: the rows (keyed as ROW_LABELS), with the sequence folder they were computed
+    on (name and dataset fingerprint, as a metrics.json has them)."""
     from dynprim_bench.names import SCHEMA_VERSION
 
-    keys = {"adapter binding": "adapter", "per-point oracle (reads GT)": "per_point_oracle",
-            "per-part oracle (reads GT)": "per_part_oracle"}
     return {"schema_version": SCHEMA_VERSION, "reads_gt": True, "n_points": n_points,
             "note": "oracle bindings read GT: ceilings to report beside the score, never the score",
-            "sequence": {"name": Path(data).name, "fingerprint": dataset_fingerprint(data)},
-            "rows": {keys[name]: r for name, r in rows.items()}}
+            "sequence": {"name": Path(data).name, "fingerprint": dataset_fingerprint(data)}, "rows": rows}
 
 
 def main() -> None:
@@ -94,13 +95,13 @@ def main() -> None:
     query = TrackQuery(gt[c].copy(), float(seq.times[c]), fi, bary, cfg.seed)
     poses = method._poses(seq.times)
     errors = primitive_errors(poses, c, gt[c], gt, method.alive)
-    rows = {"adapter binding": scores(method.track(query, seq.times), gt),
-            "per-point oracle (reads GT)": scores(candidate_tracks(poses, c, gt[c], oracle_owners(errors)), gt)}
+    rows = {"adapter": scores(method.track(query, seq.times), gt),
+            "per_point_oracle": scores(candidate_tracks(poses, c, gt[c], oracle_owners(errors)), gt)}
     if seq.part_labels is not None:
         labels = seq.part_labels[seq.gt_faces[fi, 0]]
-        rows["per-part oracle (reads GT)"] = scores(candidate_tracks(poses, c, gt[c], part_oracle_owners(errors, labels)), gt)
+        rows["per_part_oracle"] = scores(candidate_tracks(poses, c, gt[c], part_oracle_owners(errors, labels)), gt)
     for name, r in rows.items():
-        print(f"{name:28s} EPE {r['EPE']:.4f}  delta_0.05 {r['delta_0.05']:.4f}  delta_0.10 {r['delta_0.10']:.4f}")
+        print(f"{ROW_LABELS[name]:28s} EPE {r['EPE']:.4f}  delta_0.05 {r['delta_0.05']:.4f}  delta_0.10 {r['delta_0.10']:.4f}")
     if args.out:
         from dynprim_bench.io import write_json
         print(f"{write_json(ceiling_record(args.data, cfg.n_points, rows), args.out)}: the rows as JSON")

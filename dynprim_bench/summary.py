@@ -150,8 +150,10 @@ def binding_ceiling(record: dict) -> dict | None:
     """The oracle-binding rows (benchmarks/dprism_binding_ceiling.py --out) beside a record's
     metrics.json, or None where there is none or it was computed from another build or another
     run (its adapter row does not reproduce the record's delta_0.10)."""
-    path = Path(record.get("_path", "")).parent / CEILING_FILE
-    if not record.get("_path") or not path.is_file():
+    if not record.get("_path"):
+        return None
+    path = Path(record["_path"]).parent / CEILING_FILE
+    if not path.is_file():
         return None
     try:
         data = json.loads(path.read_text())

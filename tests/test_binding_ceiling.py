@@ -36,7 +36,7 @@ def test_the_json_it_writes_names_the_build_the_way_a_metrics_record_does(tmp_pa
     folder = tmp_path / "door-orbit"
     folder.mkdir()
     (folder / "meta.json").write_text('{"schema_version": "1.0"}')
-    rows = {"adapter binding": {"delta_0.10": 0.5}, "per-part oracle (reads GT)": {"delta_0.10": 0.8}}
+    rows = {"adapter": {"delta_0.10": 0.5}, "per_part_oracle": {"delta_0.10": 0.8}}
     out = ceiling_record(folder, 1000, rows)
     assert out["sequence"] == {"name": "door-orbit", "fingerprint": dataset_fingerprint(folder)}
     assert out["rows"] == {"adapter": {"delta_0.10": 0.5}, "per_part_oracle": {"delta_0.10": 0.8}}
