@@ -55,14 +55,15 @@ def clear_stale_lock(lock: Path, now: float | None = None) -> str | None:
     return note
 
 
-def build_extension(name: str, source: Path, what: str, fallback: str, openmp: bool = False):
+def build_extension(name: str, source: Path | list[Path], what: str, fallback: str, openmp: bool = False):
     """-> (module, None), or (None, reason) after printing `note: <what> unavailable (<reason>); <fallback>`."""
     flags = ["-O3"] + (["-fopenmp"] if openmp else []) + (["-march=x86-64-v2"] if os.uname().machine == "x86_64" else [])
     try:
         from torch.utils.cpp_extension import _get_build_directory, load
 
         clear_stale_lock(Path(_get_build_directory(name, verbose=False)) / "lock")
-        return load(name, [str(source)], extra_cflags=flags, extra_ldflags=["-fopenmp"] if openmp else [], verbose=False), None
+        sources = [str(x) for x in (source if isinstance(source, (list, tuple)) else [source])]
+        return load(name, sources, extra_cflags=flags, extra_ldflags=["-fopenmp"] if openmp else [], verbose=False), None
     except Exception as exc:  # compiler, ninja or headers missing
         reason = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
         log.warning("%s unavailable (%s); %s", what, reason, fallback)
@@ -74,7 +75,7 @@ class Extension:
     """A compiled part built at its first `load()` (once per process): `load()` returns the module,
     or None with the reason in `failed` after one printed line (the caller falls back)."""
 
-    def __init__(self, name: str, source: Path, what: str, fallback: str, openmp: bool = False):
+    def __init__(self, name: str, source: Path | list[Path], what: str, fallback: str, openmp: bool = False):
         self._build = (name, source, what, fallback, openmp)
         self.module = None
         self.failed: str | None = None

@@ -1,6 +1,8 @@
 """D-Prism's loss terms (Sec. 3.2.2). Each is a plain function of tensors."""
 from __future__ import annotations
 
+import functools
+
 import torch
 from torch.nn import functional as F
 
@@ -8,22 +10,54 @@ from .primitives import radial_sdf, superquadric_volume
 from .rotation import rotation_6d_to_matrix, so3_angle
 
 
-def _gaussian_window(size: int = 11, sigma: float = 1.5) -> torch.Tensor:
+def _gaussian_taps(size: int = 11, sigma: float = 1.5) -> torch.Tensor:
     g = torch.exp(-((torch.arange(size, dtype=torch.float32) - size // 2) ** 2) / (2 * sigma ** 2))
-    g = g / g.sum()
+    return g / g.sum()
+
+
+def _gaussian_window(size: int = 11, sigma: float = 1.5) -> torch.Tensor:
+    g = _gaussian_taps(size, sigma)
     return (g[:, None] * g[None, :])[None, None]
 
 
-def ssim_torch(img: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
-    """Differentiable SSIM (11-tap Gaussian, sigma 1.5, as 3DGS's loss_utils.ssim), images [H, W, C]."""
+_C1, _C2 = 0.01 ** 2, 0.03 ** 2
+
+
+def _ssim_from_moments(mu_x, mu_y, xx, yy, xy) -> torch.Tensor:
+    sxx, syy, sxy = xx - mu_x ** 2, yy - mu_y ** 2, xy - mu_x * mu_y
+    return (((2 * mu_x * mu_y + _C1) * (2 * sxy + _C2)) / ((mu_x ** 2 + mu_y ** 2 + _C1) * (sxx + syy + _C2))).mean()
+
+
+def ssim_conv(img: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
+    """Differentiable SSIM (11-tap Gaussian, sigma 1.5, zero padding, as 3DGS's loss_utils.ssim),
+    images [H, W, C]: the readable reference of `ssim_torch`, one 2D convolution per moment."""
     x, y = img.permute(2, 0, 1)[:, None], ref.permute(2, 0, 1)[:, None]
     w = _gaussian_window().to(img)
-    mu_x, mu_y = F.conv2d(x, w, padding=5), F.conv2d(y, w, padding=5)
-    sxx = F.conv2d(x * x, w, padding=5) - mu_x ** 2
-    syy = F.conv2d(y * y, w, padding=5) - mu_y ** 2
-    sxy = F.conv2d(x * y, w, padding=5) - mu_x * mu_y
-    c1, c2 = 0.01 ** 2, 0.03 ** 2
-    return (((2 * mu_x * mu_y + c1) * (2 * sxy + c2)) / ((mu_x ** 2 + mu_y ** 2 + c1) * (sxx + syy + c2))).mean()
+    blur = lambda a: F.conv2d(a, w, padding=5)  # noqa: E731
+    return _ssim_from_moments(blur(x), blur(y), blur(x * x), blur(y * y), blur(x * y))
+
+
+@functools.lru_cache(maxsize=8)
+def _blur_matrix(n: int, size: int = 11, sigma: float = 1.5) -> torch.Tensor:
+    """[n, n] banded matrix B with (B v)[i] = sum_k g[k] v[i + k - size // 2], zero outside [0, n):
+    the 1D Gaussian filter with zero padding as a matrix."""
+    g, r = _gaussian_taps(size, sigma), size // 2
+    i = torch.arange(n)
+    offset = i[None, :] - i[:, None] + r  # tap index of column j in row i
+    inside = (offset >= 0) & (offset < size)
+    return torch.where(inside, g[offset.clamp(0, size - 1)], torch.zeros(()))
+
+
+def ssim_torch(img: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
+    """SSIM of `ssim_conv` (the same window and zero padding) with the separable Gaussian as two
+    banded matrix products, B_H X B_W^T, over all five moment maps at once: a handful of calls per
+    image instead of five convolutions, whose backward dominated a 64 px training step (equal to
+    ssim_conv to float rounding; tests/test_dprism.py)."""
+    H, W, _ = img.shape
+    x, y = img.permute(2, 0, 1), ref.permute(2, 0, 1)
+    maps = torch.stack([x, y, x * x, y * y, x * y])  # [5, C, H, W]
+    blurred = _blur_matrix(H).to(img) @ maps @ _blur_matrix(W).to(img).T
+    return _ssim_from_moments(*blurred.unbind(0))
 
 
 def loss_gs(rgb: torch.Tensor, gt: torch.Tensor, ssim_weight: float = 0.2) -> torch.Tensor:

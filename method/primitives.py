@@ -12,7 +12,6 @@ from .rotation import rotation_6d_to_matrix
 
 E_MIN, E_MAX = 0.1, 1.9  # DBW bounds the shape exponents with a sigmoid
 EPS = 1e-6
-F_NEAR_MAX = 1e30  # float32's max is 3.4e38; b^p log b stays finite below this for every b^p in f
 
 
 def icosphere(level: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -37,24 +36,21 @@ def superquadric_points(eta: torch.Tensor, omega: torch.Tensor, e: torch.Tensor,
     e1, e2 = e[:, :1], e[:, 1:]
     ce, se = torch.cos(eta)[None], torch.sin(eta)[None]
     cw, sw = torch.cos(omega)[None], torch.sin(omega)[None]
-    x = signed_pow(ce, e1) * signed_pow(cw, e2)
+    c1 = signed_pow(ce, e1)
+    x = c1 * signed_pow(cw, e2)
     y = signed_pow(se, e1)
-    z = signed_pow(ce, e1) * signed_pow(sw, e2)
+    z = c1 * signed_pow(sw, e2)
     return torch.stack([x, y, z], -1) * s[:, None, :]
 
 
 def inside_outside(x_local: torch.Tensor, e: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
     """Superquadric inside-outside function f (< 1 inside, = 1 on the surface) for the mapping
     above: f = ((|x/s1|^(2/e2) + |z/s3|^(2/e2))^(e2/e1) + |y/s2|^(2/e1)). x_local [K, N, 3]."""
-    return _inside_outside_terms(x_local, e, s)[1]
-
-
-def _inside_outside_terms(x_local: torch.Tensor, e: torch.Tensor, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """(|x/s1|^(2/e2) + |z/s3|^(2/e2), f) of inside_outside."""
     e1, e2 = e[:, None, 0], e[:, None, 1]
     q = (x_local / s[:, None, :]).abs().clamp_min(EPS)
-    xz = q[..., 0] ** (2 / e2) + q[..., 2] ** (2 / e2)
-    return xz, xz ** (e2 / e1) + q[..., 1] ** (2 / e1)
+    return (q[..., 0] ** (2 / e2) + q[..., 2] ** (2 / e2)) ** (e2 / e1) + q[..., 1] ** (2 / e1)
+
+
 
 
 def log_inside_outside(x_local: torch.Tensor, e: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
@@ -68,23 +64,13 @@ def log_inside_outside(x_local: torch.Tensor, e: torch.Tensor, s: torch.Tensor) 
 
 def radial_sdf(x_local: torch.Tensor, e: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
     """Radial Euclidean distance approximation of the signed distance (negative inside):
-    |x| (1 - f^(-e1/2)) (Jaklic et al.); x_local [K, N, 3] -> [K, N]. Where f's float32 terms
-    (or their derivatives) leave float32, f^(-e1/2) comes from log_inside_outside; elsewhere
-    from f itself."""
-    e1, e2 = e[:, None, 0], e[:, None, 1]
-    with torch.no_grad():
-        xz, f = _inside_outside_terms(x_local, e, s)
-        # f or xz overflows or comes near float32's max (a far point of a thin, box-like
-        # primitive: there a power's derivative, b^p log b, overflows though b^p does not), or
-        # xz^(e2/e1) with e2 < e1 is taken at an xz that underflowed (a point near the
-        # primitive's y axis): each has an infinite local derivative, and 0 x inf is NaN even
-        # where a clamp passes no gradient
-        hazard = ~(f <= F_NEAR_MAX) | (xz > F_NEAR_MAX) | ((e2 < e1) & (xz < 1e-30))
-    # the hazardous entries' plain branch gets a harmless point (q = 1), so that it stays finite
-    safe = torch.where(hazard[..., None], s[:, None, :].expand_as(x_local), x_local)
-    plain = inside_outside(safe, e, s).clamp_min(EPS) ** (-e1 / 2)
-    logged = torch.exp(-e1 / 2 * log_inside_outside(x_local, e, s).clamp_min(math.log(EPS)))
-    return x_local.norm(dim=-1) * (1 - torch.where(hazard, logged, plain))
+    |x| (1 - f^(-e1/2)) (Jaklic et al.); x_local [K, N, 3] -> [K, N]. f^(-e1/2) is taken as
+    exp(-e1/2 log f) with log f from log_inside_outside: the plain formula to float rounding where
+    f's float32 terms are moderate, and finite, with a finite gradient, where they (or their
+    derivatives, b^p log b) leave float32: a far point of a thin, box-like primitive, or a point
+    near a primitive's y axis where xz^(e2/e1) with e2 < e1 is taken at an xz that underflows."""
+    e1 = e[:, None, 0]
+    return x_local.norm(dim=-1) * (1 - torch.exp(-e1 / 2 * log_inside_outside(x_local, e, s).clamp_min(math.log(EPS))))
 
 
 def log_beta(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

@@ -24,12 +24,11 @@ def se3_exp(omega: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """The SE(3) exponential of twists (omega [..., 3] radians, v [..., 3]) -> [..., 4, 4]. A turn
     by theta about the unit axis a through the point p is the twist (theta a, theta p x a): both
     halves scale with the angle, so every point of a rigid part shares one twist (Nerfies' SE(3) field)."""
-    xi = torch.zeros(omega.shape[:-1] + (4, 4), dtype=omega.dtype, device=omega.device)
     wx, wy, wz = omega.unbind(-1)
-    xi[..., 0, 1], xi[..., 0, 2], xi[..., 1, 2] = -wz, wy, -wx
-    xi[..., 1, 0], xi[..., 2, 0], xi[..., 2, 1] = wz, -wy, wx
-    xi[..., :3, 3] = v
-    return torch.linalg.matrix_exp(xi)
+    vx, vy, vz = v.unbind(-1)
+    zero = torch.zeros_like(wx)
+    xi = torch.stack([zero, -wz, wy, vx, wz, zero, -wx, vy, -wy, wx, zero, vz, zero, zero, zero, zero], -1)
+    return torch.linalg.matrix_exp(xi.reshape(omega.shape[:-1] + (4, 4)))
 
 
 def so3_angle(m: torch.Tensor) -> torch.Tensor:

@@ -20,7 +20,7 @@ from .control import NoControl, sample_inside
 from .data import TrainingData
 from .deformation import live_unit_masks, recycle_dead_units
 from .model import DPrism
-from .render import resolve_backend
+from .render import cpu_ext, resolve_backend
 from .rotation import rotation_6d_to_matrix
 
 CHECKPOINT = "checkpoint.pt"
@@ -85,6 +85,7 @@ class Trainer:
         self.model = DPrism(cfg.model, data.motion_range, len(data.times), stage_rng(cfg.train.seed, "dprism_init"))
         self.controller = controller or NoControl()
         self.backend = resolve_backend(cfg.train.backend)
+        self.threads = torch.get_num_threads()  # the compiled kernels' (see cpu_ext.threads_for_kernels)
         self.bg = torch.full((3,), float(cfg.train.background))
         self.iteration, self.history, self.progress = 0, [], progress
         self.total = cfg.train.warmup_iters + cfg.train.main_iters + cfg.train.refine_iters
@@ -123,7 +124,8 @@ class Trainer:
         for group in groups:
             for param in group["params"]:
                 param.requires_grad_(True)
-        self.optimizer = torch.optim.Adam(groups, eps=1e-15)
+        # fused: one kernel per step for all parameters instead of ~10 small calls per tensor
+        self.optimizer = torch.optim.Adam(groups, eps=1e-15, fused=True)
         self._stage = stage
 
     # ----- one iteration ------------------------------------------------------------------
@@ -131,8 +133,15 @@ class Trainer:
         cfg, m, d = self.cfg, self.model, self.data
         t = float(d.times[i])
         stage = self.stage()
+        window = None
+        if stage != "warmup":  # the pose at t and its neighbours for L_smooth, from one network pass
+            dt = 1.0 / max(len(d.times) - 1, 1)
+            posed, rots, dTs = m.posed_window([min(max(t + k * dt, 0.0), 1.0) for k in (-1, 0, 1)], at=1)
+            window = (rots, dTs)
+        else:
+            posed = m.pose(t)
         out = m.render(d.cameras[i], t, self.bg, refine=stage == "refine", backend=self.backend,
-                       sigma=cfg.loss.silhouette_sigma)
+                       sigma=cfg.loss.silhouette_sigma, posed=posed)
         posed = out["posed"]
         if stage == "main" and out["centres"].requires_grad and hasattr(self.controller, "observe"):
             out["centres"].retain_grad()  # per-Gaussian gradient magnitudes for cloning
@@ -149,12 +158,8 @@ class Trainer:
             R = rotation_6d_to_matrix(posed.rot6d)
             L["over"] = cfg.loss.over * losses.loss_over(self._inside_points(posed.T, R), posed.T, R, m.prims.e,
                                                          m.prims.scale, m.prims.opacity)
-        if stage != "warmup":
-            dt = 1.0 / max(len(d.times) - 1, 1)
-            ts = [min(max(t + k * dt, 0.0), 1.0) for k in (-1, 0, 1)]
-            posed_at = [m.apply_offsets(*(m.offsets(x) if x != t else posed.offsets)) for x in ts]
-            rots = torch.stack([p[1] for p in posed_at])
-            dTs = torch.stack([p[2] for p in posed_at])
+        if window is not None:
+            rots, dTs = window
             L["smooth"] = cfg.loss.smooth * losses.loss_smooth(dTs, rots)
             if cfg.loss.trans > 0 and stage == "main" and main_progress < cfg.loss.trans_until:
                 L["trans"] = cfg.loss.trans * losses.loss_trans(posed.dT)
@@ -192,6 +197,12 @@ class Trainer:
         return (torch.einsum("kij,knj->kni", R, local) + T[:, None]).reshape(-1, 3).detach()
 
     def step(self) -> dict[str, float]:
+        if self.backend != "cpp":
+            return self._step()
+        with cpu_ext.threads_for_kernels(self.threads):
+            return self._step()
+
+    def _step(self) -> dict[str, float]:
         if self._stage != self.stage():
             self.build_optimizer()
         m = self.model
@@ -219,6 +230,11 @@ class Trainer:
 
     def _check_finite(self, total: torch.Tensor, L: dict) -> None:
         """Stop before a non-finite loss or gradient reaches the parameters (and a checkpoint)."""
+        grads = [p.grad for p in self.model.parameters() if p.grad is not None and p.requires_grad]
+        # one fused norm over every gradient: finite norms mean finite entries (the exact per-tensor
+        # test below runs only when a norm is not finite, e.g. a finite gradient whose norm overflows)
+        if bool(torch.isfinite(total)) and (not grads or bool(torch.isfinite(torch.stack(torch._foreach_norm(grads))).all())):
+            return
         bad = [name for name, p in self.model.named_parameters() if p.grad is not None and p.requires_grad
                and not bool(torch.isfinite(p.grad).all())]
         if bad or not bool(torch.isfinite(total)):

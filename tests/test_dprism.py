@@ -718,16 +718,17 @@ def test_radial_sdf_has_a_finite_gradient_where_the_inside_outside_terms_leave_f
     assert torch.isfinite(e.grad).all() and torch.isfinite(s.grad).all()
 
 
-def test_radial_sdf_is_the_plain_formula_wherever_f_is_far_below_float32s_max():
-    from method.primitives import EPS, F_NEAR_MAX, radial_sdf
+def test_radial_sdf_is_the_plain_formula_to_float_rounding_where_f_is_moderate():
+    from method.primitives import EPS, radial_sdf
 
     gen = torch.Generator().manual_seed(0)
     e = 0.1 + 1.8 * torch.rand(4, 2, generator=gen)
     s = 0.05 + torch.rand(4, 3, generator=gen)
     x = torch.randn(4, 50, 3, generator=gen)
-    f = inside_outside(x, e, s)
-    assert (f <= F_NEAR_MAX).all()
-    assert torch.equal(radial_sdf(x, e, s), x.norm(dim=-1) * (1 - f.clamp_min(EPS) ** (-e[:, None, 0] / 2)))
+    f = inside_outside(x.double(), e.double(), s.double())
+    assert (f < 1e30).all()
+    plain = x.double().norm(dim=-1) * (1 - f.clamp_min(EPS) ** (-e.double()[:, None, 0] / 2))
+    torch.testing.assert_close(radial_sdf(x, e, s).double(), plain, rtol=1e-5, atol=1e-6)
 
 
 def test_a_non_finite_gradient_stops_training_before_the_parameters_change(tiny_door, tmp_path):

@@ -10,7 +10,7 @@ from .camera import Camera
 from .silhouette_torch import soft_silhouette
 from .splat_torch import project_gaussians, rasterize_tiles
 
-__all__ = ["Camera", "render_gaussians", "render_silhouette", "resolve_backend"]
+__all__ = ["Camera", "render_gaussians", "render_silhouette", "render_view", "resolve_backend"]
 
 
 def resolve_backend(name: str) -> str:
@@ -61,3 +61,16 @@ def render_silhouette(vertices, faces, face_group, alpha, cam: Camera, sigma: fl
         if cpu_ext.available():
             return cpu_ext.soft_silhouette_cpp(vertices, faces, face_group, alpha, cam, sigma)
     return soft_silhouette(vertices, faces, face_group, alpha, cam, sigma)
+
+
+def render_view(means, covs, opacities, colours, bg, vertices, faces, face_group, alpha, cam: Camera, sigma: float,
+                backend: str = "torch"):
+    """(rgb [H, W, C], alpha [H, W], mask [H, W]): `render_gaussians` and `render_silhouette` of
+    one view. With the "cpp" backend both run in one compiled call each way (forward, backward),
+    their tiles shared out over the threads together."""
+    if backend == "cpp":
+        from . import cpu_ext
+        return cpu_ext.render_view_cpp(project_gaussians(means, covs, opacities, colours, cam), bg, vertices, faces,
+                                       face_group, alpha, cam, sigma)
+    rgb, a = render_gaussians(means, covs, opacities, colours, cam, bg, backend)
+    return rgb, a, render_silhouette(vertices, faces, face_group, alpha, cam, sigma, backend)
