@@ -193,8 +193,9 @@ class Trainer:
     def _inside_points(self, T: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
         """cfg.loss.over_points random points inside each primitive posed at T [K, 3], R [K, 3, 3], world [K * n, 3]."""
         m = self.model
-        local = sample_inside(m.prims.e, m.prims.scale, self.cfg.loss.over_points, None)
-        return (torch.einsum("kij,knj->kni", R, local) + T[:, None]).reshape(-1, 3).detach()
+        with torch.no_grad():  # the samples are data: no graph to build
+            local = sample_inside(m.prims.e, m.prims.scale, self.cfg.loss.over_points, None)
+            return (torch.einsum("kij,knj->kni", R, local) + T[:, None]).reshape(-1, 3)
 
     def step(self) -> dict[str, float]:
         if self.backend != "cpp":
@@ -207,7 +208,8 @@ class Trainer:
             self.build_optimizer()
         m = self.model
         if m.cfg.gs_neighbours == "shape" and self.iteration % max(m.cfg.gs_neighbours_every, 1) == 0:
-            m.gaussians.refresh_neighbours(m.prims.local_vertices().detach(), m.prims.faces)
+            with torch.no_grad():
+                m.gaussians.refresh_neighbours(m.prims.local_vertices(), m.prims.faces)
         i = self.sample_frame()
         L = self.losses(i)
         total = sum(L.values())
