@@ -183,3 +183,20 @@ def test_the_network_over_several_times_in_one_pass_equals_one_pass_per_time(tin
         assert float((dT[0] - dT[2]).abs().max()) > 1e-3
     torch.testing.assert_close(posed.vertices, single.vertices, rtol=1e-4, atol=1e-5)
     torch.testing.assert_close(rots[1], single.rot6d, rtol=1e-4, atol=1e-5)
+
+
+@needs_kernels
+def test_training_gives_the_same_bits_at_one_and_two_threads(tiny_door, tmp_path):
+    states = []
+    before = torch.get_num_threads()
+    try:
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            tr = tiny_trainer(tiny_door, tmp_path / f"run{threads}", (3, 4, 1))
+            assert tr.backend == "cpp" and tr.threads == threads
+            tr.run()
+            states.append({k: v.clone() for k, v in tr.model.state_dict().items()})
+    finally:
+        torch.set_num_threads(before)
+    for name, value in states[0].items():
+        assert torch.equal(value, states[1][name]), name

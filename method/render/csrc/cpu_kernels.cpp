@@ -230,7 +230,9 @@ void order_faces(const Silhouette& s, int64_t* list, int n, int t, int tiles_x, 
 // tile (there d_g <= 0, a_g = alpha_g and no distance gradient: the record keeps d = 0); outside
 // them the nearest point of the faces' union lies on an edge that bounds the union, so only the
 // marked edges are searched, nearest to the tile's centre first, stopping where no later edge can
-// be nearer. Outside pixels get the same distance as a search of every face's every edge.
+// be nearer. Outside pixels get the same distance as a search of every listed face's every edge
+// wherever that distance is within the lists' margin (a_g >= 1e-4); beyond it both searches may
+// miss the union's nearest face, which is what the tile lists' truncation already allows.
 struct Edge {
   float key;  // distance of the edge's box from the tile's centre
   int j, e;  // the face's list position, the edge
