@@ -563,11 +563,21 @@ std::vector<torch::Tensor> view_forward(torch::Tensor means2d, torch::Tensor con
                                         torch::Tensor group, torch::Tensor face_vertices, torch::Tensor alpha, double sigma,
                                         double grow, int64_t H, int64_t W, int64_t tile_splat, int64_t tile_sil, int64_t n_threads) {
   const Splat s = splat_of(means2d, conics, opac, colours, bg);
-  const Silhouette q = silhouette_of(tri, group, face_vertices, alpha, sigma, true);
+  Silhouette q = silhouette_of(tri, group, face_vertices, alpha, sigma, false);
   const int gx = (W + tile_splat - 1) / tile_splat, gy = (H + tile_splat - 1) / tile_splat;
   const int fx = (W + tile_sil - 1) / tile_sil, fy = (H + tile_sil - 1) / tile_sil;
-  auto glists = gaussian_tile_lists(s.m, radii.data_ptr<float>(), depths.data_ptr<float>(), means2d.size(0), gx, gy, tile_splat);
-  auto flists = face_tile_lists(q.tri, tri.size(0), fx, fy, tile_sil, (float)grow);
+  torch::Tensor glists, flists;
+  // the two binnings are independent: one thread each (the same lists at any thread count)
+#pragma omp parallel sections num_threads(std::min<int64_t>(n_threads, 2))
+  {
+#pragma omp section
+    glists = gaussian_tile_lists(s.m, radii.data_ptr<float>(), depths.data_ptr<float>(), means2d.size(0), gx, gy, tile_splat);
+#pragma omp section
+    {
+      q.edges = outline_edges(q.tri, face_vertices.data_ptr<int64_t>(), q.group, tri.size(0));
+      flists = face_tile_lists(q.tri, tri.size(0), fx, fy, tile_sil, (float)grow);
+    }
+  }
   const int Mg = glists.size(1), Mf = flists.size(1), n_sil = fx * fy, n_work = fx * fy + gx * gy;
   auto image = torch::empty({H, W, s.C}), final_T = torch::empty({H, W});
   auto n_contrib = torch::zeros({H, W}, torch::dtype(torch::kInt32));
