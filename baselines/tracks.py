@@ -15,6 +15,7 @@ import numpy as np
 
 from dynprim_bench.adapters import Method, TrackQuery
 from dynprim_bench.errors import NotApplicable, PredictionError
+from dynprim_bench.sequence import TIME_TOL
 
 from .formats import interpolate, load_npz, require, to_world
 
@@ -33,6 +34,11 @@ class Tracks(Method):
         path = Path(self.options.get("path") or "")
         data = self.load()
         coords = self.options.get("coords", "zup")
+        for key in ("times", "points"):
+            kind = np.asarray(data[key]).dtype
+            if kind not in (np.float32, np.float64):
+                raise PredictionError(f"{path}: {key} are {kind}; store them as float32 or float64 (float16 loses "
+                                      "~1e-3 at the scene's scale, integers are not positions)")
         self.times = require(data["times"], (), "times", path).reshape(-1)
         self.points = to_world(require(data["points"], (3,), "points", path), coords)
         if self.points.ndim != 3 or self.points.shape[0] != len(self.times):
@@ -48,7 +54,13 @@ class Tracks(Method):
         if self.points.shape[1] != len(query.points):
             raise PredictionError(f"{self.path}: {self.points.shape[1]} tracks for {len(query.points)} query points "
                                   "(export them with python -m dynprim_bench.export_queries, same seed and n_points)")
-        return interpolate(self.times, self.points, np.asarray(times))
+        times = np.asarray(times, np.float64)
+        lo, hi = float(self.times.min()), float(self.times.max())
+        if times.min() < lo - TIME_TOL or times.max() > hi + TIME_TOL:
+            raise PredictionError(f"{self.path}: the tracks' times cover [{lo:.4g}, {hi:.4g}], the GT's "
+                                  f"[{times.min():.4g}, {times.max():.4g}]: give positions at every GT time "
+                                  "(times outside a track's range would be clamped to its ends)")
+        return interpolate(self.times, self.points, times)
 
     def meshes(self, times):
         if self.mesh is None:

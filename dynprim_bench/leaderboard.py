@@ -14,6 +14,7 @@ results whose fingerprint matches that folder's meta.json are read; without it, 
 from __future__ import annotations
 
 import json
+import math
 import sys
 from importlib import resources
 from pathlib import Path
@@ -23,7 +24,7 @@ from omegaconf import OmegaConf
 
 from .errors import BenchmarkError
 from .io import write_csv, write_text
-from .names import DEFAULT_REGIME, METRIC_GROUPS, METRIC_INFO, OBJECTS, REGIMES
+from .names import DEFAULT_REGIME, METRIC_GROUPS, METRIC_INFO, OBJECTS, REGIMES, suggest
 from .sequence import dataset_fingerprint
 
 COLUMNS = ["source", "method", "object", "camera_path", "metric", "value", "higher_is_better",
@@ -51,6 +52,7 @@ def load_records(results_dir: Path, data_dir: Path | None = None) -> tuple[list[
         except (KeyError, TypeError):
             raise BenchmarkError(f"{path}: not a metrics.json written by dynprim_bench.evaluate "
                                  "(needs method, object and metrics)") from None
+        check_metrics(path, record["metrics"])
         record["_path"] = str(path)
         seq = record.get("sequence", {})
         if data_dir is not None:
@@ -61,6 +63,20 @@ def load_records(results_dir: Path, data_dir: Path | None = None) -> tuple[list[
                 continue
         records.append(record)
     return records, dropped
+
+
+def check_metrics(path: Path, metrics) -> None:
+    """A record's metrics: known names, each a finite number or null (what the method could not
+    answer). json.loads reads the literals NaN and Infinity as floats; neither is a score."""
+    if not isinstance(metrics, dict):
+        raise BenchmarkError(f"{path}: metrics must be an object of name: value")
+    for name, value in metrics.items():
+        if name not in METRIC_INFO:
+            raise BenchmarkError(f"{path}: unknown metric {name!r}{suggest(name, METRIC_INFO)} "
+                                 f"(known: {', '.join(METRIC_INFO)})")
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)):
+            raise BenchmarkError(f"{path}: metric {name} is {value!r}, not a finite number or null; "
+                                 "rerun that evaluation or delete the file")
 
 
 def check_one_dataset(records: list[dict]) -> None:

@@ -147,6 +147,17 @@ def _load_split(root: Path, name: str, required: bool) -> Split | None:
     return Split(name, root, paths, np.array(times), np.stack(c2w), K, int(w), int(h))
 
 
+def _check_time_order(path: Path, split: Split) -> None:
+    """GT mesh i is train frame i, so the train frames must be listed in strictly increasing time:
+    reversed, swapped or repeated times would pair every prediction with another frame's GT."""
+    t = split.times
+    bad = np.nonzero(np.diff(t) <= TIME_TOL)[0]
+    if len(bad):
+        i = int(bad[0]) + 1
+        raise SequenceError(f"{path}: frame {i} ({split.file_paths[i]}) has time {t[i]:.6g}, not after frame {i - 1}'s "
+                            f"{t[i - 1]:.6g}: train frames must be listed in strictly increasing time (GT mesh i is train frame i)")
+
+
 def _load_gt(root: Path, n_times: int) -> tuple[np.ndarray, np.ndarray]:
     files = sorted((root / "gt").glob("mesh_*.ply"), key=lambda p: int(p.stem.split("_")[-1]))
     if len(files) != n_times:
@@ -192,6 +203,7 @@ def load_sequence(root: str | Path) -> Sequence:
     seq = Sequence(root, meta.get("object", root.name), meta, splits, splits["train"].times)
     if not (root / "gt").is_dir():
         return seq  # a general D-NeRF scene: rendering metrics only
+    _check_time_order(root / "transforms_train.json", splits["train"])
     seq.gt_vertices, seq.gt_faces = _load_gt(root, len(seq.times))
     parts_path = root / "gt" / "parts.npz"
     if parts_path.is_file():

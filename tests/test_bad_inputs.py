@@ -168,3 +168,81 @@ def test_nan_tracks_file_is_named(tiny_door, tmp_path):
                      f"results_dir={tmp_path / 'results'}", "metrics=[tracking]", "progress=false")
     assert proc.returncode == 2 and "tracks.npz" in proc.stderr and "NaN" in proc.stderr
     assert not (tmp_path / "results").exists()
+
+
+@pytest.mark.parametrize("text,message", [
+    ('{"method": "static", "object": "door", "metrics": {"EPE": NaN}}', "metric EPE is nan, not a finite number"),
+    ('{"method": "static", "object": "door", "metrics": {"EPE": Infinity}}', "metric EPE is inf"),
+    ('{"method": "static", "object": "door", "metrics": {"EPE": "0.1"}}', "metric EPE is '0.1'"),
+    ('{"method": "static", "object": "door", "metrics": {"delta_010": 0.5}}', "unknown metric 'delta_010'; did you mean delta_0.10"),
+])
+def test_leaderboard_refuses_a_non_finite_or_unknown_metric_by_name(tmp_path, capsys, text, message):
+    bad = tmp_path / "results" / "static" / "door"
+    bad.mkdir(parents=True)
+    (bad / "metrics.json").write_text(text)
+    assert leaderboard_main([f"results_dir={tmp_path / 'results'}"]) == 2
+    err = capsys.readouterr().err
+    assert "static/door/metrics.json" in err and message in err
+    assert not (tmp_path / "results" / "leaderboard.csv").exists()
+
+
+def _copy_with_train_frames(tiny_door, tmp_path, reorder) -> Path:
+    copy = tmp_path / "data" / "door"
+    shutil.copytree(tiny_door, copy)
+    path = copy / "transforms_train.json"
+    data = json.loads(path.read_text())
+    data["frames"] = reorder(data["frames"])
+    path.write_text(json.dumps(data))
+    return copy
+
+
+@pytest.mark.parametrize("reorder,frame", [
+    (lambda f: f[::-1], 1),  # listed in reverse
+    (lambda f: f[:2] + [f[3], f[2]] + f[4:], 3),  # two times swapped
+    (lambda f: f[:3] + [{**f[3], "time": f[2]["time"]}] + f[4:], 3),  # one time repeated
+], ids=["reversed", "swapped", "repeated"])
+def test_train_frames_out_of_time_order_are_refused_before_scoring(tiny_door, tmp_path, reorder, frame):
+    copy = _copy_with_train_frames(tiny_door, tmp_path, reorder)
+    proc = _evaluate("method=oracle", "object=door", f"data_dir={copy.parent}", f"results_dir={tmp_path / 'results'}",
+                     "metrics=[tracking]", "progress=false")
+    assert proc.returncode == 2
+    assert "transforms_train.json" in proc.stderr and f"frame {frame} " in proc.stderr
+    assert "strictly increasing time" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "results").exists()
+
+
+def _gt_tracks(root: Path) -> tuple[np.ndarray, np.ndarray]:
+    from dynprim_bench.harness import TrackingConfig
+    from dynprim_bench.metrics import tracking
+    from dynprim_bench.sequence import load_sequence
+
+    seq, cfg = load_sequence(root), TrackingConfig()
+    fi, bary = tracking.sample_surface(seq.gt_vertices[0], seq.gt_faces, cfg.n_points, cfg.seed)
+    return seq.times, tracking.points_on_mesh(seq.gt_vertices, seq.gt_faces, fi, bary)
+
+
+@pytest.mark.parametrize("change,message", [
+    (lambda t, p: (t * 0.5, p), "the tracks' times cover [0, 0.5], the GT's [0, 1]"),
+    (lambda t, p: (t[:4], p[:4]), "the tracks' times cover [0, 0.4286]"),
+    (lambda t, p: (t, np.round(p * 1000).astype(np.int32)), "points are int32"),
+    (lambda t, p: (t, p.astype(np.float16)), "points are float16"),
+], ids=["times-halved", "times-cut", "int32", "float16"])
+def test_a_tracks_file_that_would_score_wrong_is_refused_by_name(tiny_door, tmp_path, change, message):
+    times, points = change(*_gt_tracks(tiny_door))
+    path = tmp_path / "tracks.npz"
+    np.savez(path, times=times, points=points)
+    proc = _evaluate("method=tracks", f"method.path={path}", "object=door", f"data_dir={tiny_door.parent}",
+                     f"results_dir={tmp_path / 'results'}", "metrics=[tracking]", "progress=false")
+    assert proc.returncode == 2 and "tracks.npz" in proc.stderr and message in proc.stderr, proc.stderr
+    assert not (tmp_path / "results").exists()
+
+
+def test_gt_tracks_in_a_tracks_file_score_zero(tiny_door, tmp_path):
+    times, points = _gt_tracks(tiny_door)
+    path = tmp_path / "tracks.npz"
+    np.savez(path, times=times, points=points)
+    proc = _evaluate("method=tracks", f"method.path={path}", "object=door", f"data_dir={tiny_door.parent}",
+                     f"results_dir={tmp_path / 'results'}", "metrics=[tracking]", "progress=false")
+    assert proc.returncode == 0, proc.stderr
+    metrics = json.loads((tmp_path / "results" / "tracks" / "door" / "metrics.json").read_text())["metrics"]
+    assert metrics["EPE"] == pytest.approx(0.0, abs=1e-9) and metrics["delta_0.05"] == 1.0
