@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from omegaconf import OmegaConf
 
+from .cli import read_options
 from .errors import BenchmarkError
 from .harness import TrackingConfig
 from .io import atomic_write
@@ -37,10 +38,15 @@ def export_queries(seq, out: Path, cfg: TrackingConfig) -> Path:
 def main(argv=None) -> int:
     from .evaluate import resolve_sequences
 
-    cfg = OmegaConf.merge(OmegaConf.create({"object": "door", "camera_path": DEFAULT_REGIME, "data_dir": "data",
-                                            "out": "queries", "n_points": 50_000, "seed": 0, "canonical_index": 0}),
-                          OmegaConf.from_dotlist(list(sys.argv[1:] if argv is None else argv)))
     try:
+        cfg = OmegaConf.create(read_options(argv, {"object": "door", "camera_path": DEFAULT_REGIME, "data_dir": "data",
+                                                   "out": "queries", "n_points": 50_000, "seed": 0, "canonical_index": 0}))
+    except BenchmarkError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        if int(cfg.seed) < 0:
+            raise BenchmarkError(f"seed must be >= 0 (got {cfg.seed})")
         names = resolve_sequences(Path(cfg.data_dir), str(cfg.object), str(cfg.camera_path))
         if len(names) != 1:
             raise BenchmarkError(f"export_queries writes one sequence at a time; {cfg.object} with camera_path="

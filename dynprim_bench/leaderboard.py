@@ -22,6 +22,7 @@ from pathlib import Path
 import pandas as pd
 from omegaconf import OmegaConf
 
+from .cli import read_options
 from .errors import BenchmarkError
 from .io import write_csv, write_text
 from .names import DEFAULT_REGIME, METRIC_GROUPS, METRIC_INFO, OBJECTS, REGIMES, suggest
@@ -177,8 +178,11 @@ def markdown(table: pd.DataFrame) -> str:
 
 
 def main(argv=None) -> int:
-    cfg = OmegaConf.merge(OmegaConf.create({"results_dir": "results", "paper": True, "data_dir": None}),
-                          OmegaConf.from_dotlist(list(sys.argv[1:] if argv is None else argv)))
+    try:
+        cfg = OmegaConf.create(read_options(argv, {"results_dir": "results", "paper": True, "data_dir": None}))
+    except BenchmarkError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     results_dir = Path(cfg.results_dir)
     if not results_dir.is_dir():
         print(f"error: {results_dir}: no results folder (run python -m dynprim_bench.evaluate first)", file=sys.stderr)

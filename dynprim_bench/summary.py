@@ -19,6 +19,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from .adapters import method_class
+from .cli import read_options
 from .errors import BenchmarkError
 from .io import write_text
 from .leaderboard import PAPER_REGIME, check_one_dataset, load_records, paper_rows
@@ -271,9 +272,8 @@ def replace_blocks(text: str, blocks: dict[str, str], where: str = "README") -> 
 
 
 def main(argv=None) -> int:
-    cfg = OmegaConf.merge(OmegaConf.create({"results_dir": "results", "method": "dprism", "readme": None, "data_dir": None}),
-                          OmegaConf.from_dotlist(list(sys.argv[1:] if argv is None else argv)))
     try:
+        cfg = OmegaConf.create(read_options(argv, {"results_dir": "results", "method": "dprism", "readme": None, "data_dir": None}))
         records, _ = load_records(Path(cfg.results_dir), Path(cfg.data_dir) if cfg.data_dir else None)
         blocks = tables(records, cfg.method)
         if not blocks:

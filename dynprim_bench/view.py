@@ -24,6 +24,7 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from . import view_scene
+from .cli import read_options
 from .errors import BenchmarkError
 from .names import DEFAULT_REGIME, OBJECTS, sequence_name
 from .sequence import load_sequence
@@ -132,11 +133,10 @@ class Viewer:
 
 
 def main(argv=None) -> int:
-    cfg = OmegaConf.merge(OmegaConf.create(DEFAULTS), OmegaConf.from_dotlist(list(sys.argv[1:] if argv is None else argv)))
-    unknown = set(cfg) - set(DEFAULTS)
     try:
-        if unknown:
-            raise BenchmarkError(f"unknown option(s) {sorted(unknown)} (known: {', '.join(DEFAULTS)})")
+        cfg = OmegaConf.create(read_options(argv, DEFAULTS))
+        if not 0 < int(cfg.port) < 65536:
+            raise BenchmarkError(f"port={cfg.port}: a TCP port is 1-65535")
         viewer = Viewer(cfg)
     except BenchmarkError as exc:
         print(f"error: {exc}", file=sys.stderr)

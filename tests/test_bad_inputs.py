@@ -246,3 +246,25 @@ def test_gt_tracks_in_a_tracks_file_score_zero(tiny_door, tmp_path):
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads((tmp_path / "results" / "tracks" / "door" / "metrics.json").read_text())["metrics"]
     assert metrics["EPE"] == pytest.approx(0.0, abs=1e-9) and metrics["delta_0.05"] == 1.0
+
+
+def test_the_small_clis_refuse_an_unknown_or_mistyped_option_before_any_work(tmp_path, capsys, monkeypatch):
+    from dynprim_bench.summary import main as summary_main
+    from dynprim_bench.view import main as view_main
+
+    monkeypatch.chdir(tmp_path)  # a typo must not write into the current directory's results/ or queries/
+    cases = [
+        (leaderboard_main, ["result_dir=elsewhere"], "unknown option 'result_dir'; did you mean results_dir"),
+        (leaderboard_main, ["paper=maybe"], "paper='maybe': expected bool"),
+        (queries_main, ["object=door", "n_point=100"], "unknown option 'n_point'; did you mean n_points"),
+        (queries_main, ["object=door", "n_points=abc"], "n_points='abc': expected int"),
+        (queries_main, ["object=door", "seed=-1"], "seed must be >= 0"),
+        (summary_main, ["metod=rigid"], "unknown option 'metod'; did you mean method"),
+        (view_main, ["port=abc"], "port='abc': expected int"),
+        (view_main, ["port=-1"], "port=-1: a TCP port is 1-65535"),
+        (leaderboard_main, ["results_dir"], "'results_dir' is not key=value"),
+    ]
+    for main, args, message in cases:
+        assert main(args) == 2, args
+        assert message in capsys.readouterr().err, args
+    assert _files(tmp_path) == []
