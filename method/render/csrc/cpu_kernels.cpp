@@ -151,25 +151,46 @@ std::vector<torch::Tensor> splat_reduce(const int64_t* L, int n_tiles, int M, co
 // ---------------------------------------------------------------------------------------------
 // soft silhouette, one tile
 
+// distance from (x, y) to edge e (v_e, v_e+1) of triangle tri[6], with the nearest point's
+// parameter t along the edge and its offset (qx, qy) from (x, y)
+inline float edge_nearest(const float* tri, int e, float x, float y, float& t, float& qx, float& qy) {
+  const float ax = tri[2 * e], ay = tri[2 * e + 1];
+  const float bx = tri[2 * ((e + 1) % 3)], by = tri[2 * ((e + 1) % 3) + 1];
+  const float abx = bx - ax, aby = by - ay;
+  const float len2 = std::max(abx * abx + aby * aby, 1e-12f);
+  t = ((x - ax) * abx + (y - ay) * aby) / len2;
+  t = std::min(1.f, std::max(0.f, t));
+  qx = ax + t * abx - x;
+  qy = ay + t * aby - y;
+  return std::sqrt(qx * qx + qy * qy + 1e-12f);
+}
+
+inline float edge_distance(const float* tri, int e, float x, float y) {
+  float t, qx, qy;
+  return edge_nearest(tri, e, x, y, t, qx, qy);
+}
+
+inline bool inside_triangle(const float* tri, float x, float y) {
+  float cr[3];
+  for (int e = 0; e < 3; ++e) {
+    const float ax = tri[2 * e], ay = tri[2 * e + 1];
+    const float abx = tri[2 * ((e + 1) % 3)] - ax, aby = tri[2 * ((e + 1) % 3) + 1] - ay;
+    cr[e] = abx * (y - ay) - aby * (x - ax);
+  }
+  return (cr[0] >= 0 && cr[1] >= 0 && cr[2] >= 0) || (cr[0] <= 0 && cr[1] <= 0 && cr[2] <= 0);
+}
+
 // signed distance from (x, y) to triangle tri[6]; grads of the (outside) distance wrt the 6 coords
 inline float tri_distance(const float* tri, float x, float y, float* grad, bool& inside) {
   float best = 1e30f;
   int best_e = 0;
   float best_t = 0.f, best_nx = 0.f, best_ny = 0.f;
-  float cr[3];
   for (int e = 0; e < 3; ++e) {
-    const float ax = tri[2 * e], ay = tri[2 * e + 1];
-    const float bx = tri[2 * ((e + 1) % 3)], by = tri[2 * ((e + 1) % 3) + 1];
-    const float abx = bx - ax, aby = by - ay;
-    const float len2 = std::max(abx * abx + aby * aby, 1e-12f);
-    float t = ((x - ax) * abx + (y - ay) * aby) / len2;
-    t = std::min(1.f, std::max(0.f, t));
-    const float qx = ax + t * abx - x, qy = ay + t * aby - y;
-    const float d = std::sqrt(qx * qx + qy * qy + 1e-12f);
+    float t, qx, qy;
+    const float d = edge_nearest(tri, e, x, y, t, qx, qy);
     if (d < best) { best = d; best_e = e; best_t = t; best_nx = qx / d; best_ny = qy / d; }
-    cr[e] = abx * (y - ay) - aby * (x - ax);
   }
-  inside = (cr[0] >= 0 && cr[1] >= 0 && cr[2] >= 0) || (cr[0] <= 0 && cr[1] <= 0 && cr[2] <= 0);
+  inside = inside_triangle(tri, x, y);
   if (grad != nullptr) {
     for (int i = 0; i < 6; ++i) grad[i] = 0.f;
     const int a = best_e, bb = (best_e + 1) % 3;
@@ -237,27 +258,6 @@ struct Edge {
   float key;  // distance of the edge's box from the tile's centre
   int j, e;  // the face's list position, the edge
 };
-
-inline float edge_distance(const float* tri, int e, float x, float y) {
-  const float ax = tri[2 * e], ay = tri[2 * e + 1];
-  const float bx = tri[2 * ((e + 1) % 3)], by = tri[2 * ((e + 1) % 3) + 1];
-  const float abx = bx - ax, aby = by - ay;
-  const float len2 = std::max(abx * abx + aby * aby, 1e-12f);
-  float t = ((x - ax) * abx + (y - ay) * aby) / len2;
-  t = std::min(1.f, std::max(0.f, t));
-  const float qx = ax + t * abx - x, qy = ay + t * aby - y;
-  return std::sqrt(qx * qx + qy * qy + 1e-12f);
-}
-
-inline bool inside_triangle(const float* tri, float x, float y) {
-  float cr[3];
-  for (int e = 0; e < 3; ++e) {
-    const float ax = tri[2 * e], ay = tri[2 * e + 1];
-    const float abx = tri[2 * ((e + 1) % 3)] - ax, aby = tri[2 * ((e + 1) % 3) + 1] - ay;
-    cr[e] = abx * (y - ay) - aby * (x - ax);
-  }
-  return (cr[0] >= 0 && cr[1] >= 0 && cr[2] >= 0) || (cr[0] <= 0 && cr[1] <= 0 && cr[2] <= 0);
-}
 
 void silhouette_tile_forward(const Silhouette& s, int64_t* list, int M, int t, int tiles_x, int tile, int H, int W,
                              float* out, int* rec_j, float* rec_d, int* n_seen) {
