@@ -79,12 +79,12 @@ class DPrismMethod(Method):
 
     def config_for(self, object_name: str) -> DPrismConfig:
         name = self.options.get("preset") or "auto"
-        cfg = preset(default_preset() if name == "auto" else name, object_name)
         overrides = {s: {k: v for k, v in (self.options.get(s) or {}).items() if v is not None}
                      for s in self.SECTIONS}
         if "seed" in self.options and not overrides["train"].get("seed"):
-            overrides["train"]["seed"] = int(self.options["seed"])
+            overrides["train"]["seed"] = self.options["seed"]
         try:
+            cfg = preset(default_preset() if name == "auto" else name, object_name)
             return apply_overrides(cfg, {k: v for k, v in overrides.items() if v})
         except ValueError as exc:
             raise BenchmarkError(f"method 'dprism': {exc}") from None

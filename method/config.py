@@ -2,6 +2,7 @@
 named presets `paper` (the paper's numbers) and `cpu` (fits a 2-core CPU; the default without CUDA)."""
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, fields, replace
 
 import torch
@@ -196,5 +197,28 @@ def apply_overrides(cfg: DPrismConfig, overrides: dict) -> DPrismConfig:
         bad = set(values) - names
         if bad:
             raise ValueError(f"unknown D-Prism {section} option(s) {sorted(bad)}; known: {sorted(names)}")
+        for name, value in values.items():
+            check_value(section, name, value, getattr(current, name))
         out = replace(out, **{section: replace(current, **values)})
     return out
+
+
+# options that must be at least 1 (counts, sizes, periods used as a modulus); every other number >= 0
+AT_LEAST_ONE = {("model", "n_primitives"), ("model", "n_gs"), ("model", "net_depth"), ("model", "net_width"),
+                ("train", "resolution"), ("train", "ckpt_every"), ("train", "log_every"), ("model", "gs_neighbours_every")}
+
+
+def check_value(section: str, name: str, value, default) -> None:
+    """An override of the type of the preset's value (an int where a float is expected is fine), a
+    finite number >= 0 (>= 1 for AT_LEAST_ONE): a ValueError naming `section.name` otherwise."""
+    kind = type(default)
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    ok = {bool: isinstance(value, bool), int: number and isinstance(value, int), float: number,
+          str: isinstance(value, str)}.get(kind, True)
+    if not ok:
+        raise ValueError(f"{section}.{name}={value!r}: expected {'a whole number' if kind is int else kind.__name__} "
+                         f"(the preset's is {default!r})")
+    if kind in (int, float):
+        low = 1 if (section, name) in AT_LEAST_ONE else 0
+        if not math.isfinite(value) or value < low:
+            raise ValueError(f"{section}.{name}={value!r}: must be a finite number >= {low}")

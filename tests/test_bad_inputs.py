@@ -88,6 +88,12 @@ EVALUATE_CASES = [  # (overrides, text the message must hold)
     (["method=static", "tracking.canonical_index=99", "metrics=[tracking]"], "tracking.canonical_index=99"),
     (["method=dprism", "method.train.main_iter=3"], "unknown option 'method.train.main_iter'; did you mean main_iters"),
     (["method=tracks", "metrics=[tracking]"], "method.path"),
+    (["method=dprism", "method.train.main_iters=-5"], "train.main_iters=-5: must be a finite number >= 0"),
+    (["method=dprism", "method.train.main_iters=2.5"], "train.main_iters=2.5: expected a whole number"),
+    (["method=dprism", "method.train.log_every=0"], "train.log_every=0: must be a finite number >= 1"),
+    (["method=dprism", "method.model.se3=maybe"], "model.se3='maybe': expected bool"),
+    (["method=dprism", "method.preset=gpu"], "unknown preset 'gpu'"),
+    (["method=dprism", "method.seed=abc"], "train.seed='abc': expected a whole number"),
 ]
 
 
