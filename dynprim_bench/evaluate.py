@@ -15,6 +15,7 @@ import dataclasses
 import json
 import os
 import platform
+import shutil
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -30,7 +31,7 @@ from . import __version__, plan_view
 from .adapters import available_methods, make_method, method_class
 from .errors import BenchmarkError
 from .harness import MESH_VARIANTS, MeshConfig, RenderConfig, TrackingConfig, check_mesh_variant, evaluate
-from .io import save_figure, write_csv, write_json
+from .io import publish_folder, recover_result_folder, save_figure, staging_folder, write_csv, write_json
 from .names import DEFAULT_REGIME, METRIC_GROUPS, OBJECTS, REGIMES, SCHEMA_VERSION, sequence_name, suggest
 from .sequence import dataset_fingerprint, load_sequence
 from .threads import configure_threads, describe
@@ -250,6 +251,8 @@ def run_one(cfg, method_name: str, obj: str, threads_info: dict | None = None) -
                              f"{len(seq.times)} frames (0-{len(seq.times) - 1})")
     fingerprint = dataset_fingerprint(seq.root)
     out = Path(cfg.results_dir) / method_name / obj
+    for note in recover_result_folder(out):
+        print(f"note: {note}")
     check_overwrite(out / "metrics.json", fingerprint, bool(cfg.overwrite))
     options = {k: v for k, v in OmegaConf.to_container(cfg.method, resolve=True).items() if k != "name"}
     if options.get("seed") is None:
@@ -278,20 +281,29 @@ def run_one(cfg, method_name: str, obj: str, threads_info: dict | None = None) -
         "seconds": {"fit": round(fit_seconds, 3), **result.seconds},
         "peak_rss_gib": round(peak_rss_gib(), 3), "threads": threads_info, "machine": machine(),
     }
-    write_json(record, out / "metrics.json", nan_as_null=True)
+    staging = staging_folder(out)  # every file first, then the folder in place of the old one
+    try:
+        _write_result(staging, record, result, seq, f"{method_name} on {obj}")
+        publish_folder(staging, out)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return record
+
+
+def _write_result(folder: Path, record: dict, result, seq, title: str) -> None:
+    write_json(record, folder / "metrics.json", nan_as_null=True)
     if result.per_frame:
         import pandas as pd
 
         table = pd.DataFrame({"frame": np.arange(len(seq.times)), "time": seq.times, **result.per_frame})
-        write_csv(table, out / "per_frame.csv")
-        _plot_per_frame(table, f"{method_name} on {obj}", out / "per_frame.png")
+        write_csv(table, folder / "per_frame.csv")
+        _plot_per_frame(table, title, folder / "per_frame.png")
     if result.point_errors is not None:
         from .io import atomic_write
 
-        atomic_write(out / "per_point_errors.npz", lambda p: np.savez_compressed(open(p, "wb"), **result.point_errors))
+        atomic_write(folder / "per_point_errors.npz", lambda p: np.savez_compressed(open(p, "wb"), **result.point_errors))
     if result.meshes is not None and result.metrics.get("CD_d_1e-3") is not None:
-        _plan_view(seq, *result.meshes, f"{method_name} on {obj}", out / "plan_view.png")
-    return record
+        _plan_view(seq, *result.meshes, title, folder / "plan_view.png")
 
 
 def _plan_view(seq, verts: np.ndarray, faces: np.ndarray, title: str, path: Path) -> None:

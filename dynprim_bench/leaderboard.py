@@ -45,6 +45,8 @@ def load_records(results_dir: Path, data_dir: Path | None = None) -> tuple[list[
     out because its dataset fingerprint does not match data_dir's build."""
     records, dropped = [], []
     for path in sorted(Path(results_dir).glob("*/*/metrics.json")):
+        if path.parent.name.startswith("."):  # a result folder being written (evaluate's staging)
+            continue
         try:
             record = json.loads(path.read_text())
             record["metrics"], record["method"], record["object"]
