@@ -92,7 +92,7 @@ def bench_silhouette(res, floor_rate, K=20):
             v = verts.clone().requires_grad_(True)
             impl(v, faces, group, alpha, cam, 1.0).sum().backward()
         out[name] = timed(run, reps=1 if name == "torch" else 5)
-    tri, _ = _project_faces(verts, faces, group, cam)
+    tri, _, _ = _project_faces(verts, faces, group, cam)
     pairs = int((face_tile_lists(tri, res, res, 16, CUTOFF) >= 0).sum()) * 256
     out["floor"] = pairs * 60 / floor_rate
     return out

@@ -33,15 +33,13 @@ def read_options(argv, defaults: dict) -> dict:
 
 def _typed(key: str, value, default):
     kind = type(default)
-    if default is None or value is None or kind is str:
-        return value if kind is not str or value is None else str(value)
-    if kind is bool:
-        if isinstance(value, bool):
-            return value
-    elif kind is int:
-        if isinstance(value, int) and not isinstance(value, bool):
-            return value
-    elif kind is float:
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            return float(value)
+    if default is None or value is None:
+        return value
+    if kind is str:
+        return str(value)
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if kind is bool and isinstance(value, bool) or kind is int and number and isinstance(value, int):
+        return value
+    if kind is float and number:
+        return float(value)
     raise BenchmarkError(f"{key}={value!r}: expected {kind.__name__} (like {key}={default})")

@@ -73,9 +73,8 @@ class _Silhouette(torch.autograd.Function):
     @staticmethod
     def forward(ctx, tri, group, face_vertices, alpha, lists, sigma, H, W, tile):
         tri, alpha, group = tri.contiguous().float(), alpha.contiguous().float(), group.contiguous().long()
-        mask, ordered, rec_j, rec_d, n_seen = _EXTENSION.module.silhouette_forward(tri, group, face_vertices.contiguous().long(),
-                                                                                   alpha, lists.contiguous(), sigma, H, W, tile,
-                                                                                             kernel_threads())
+        mask, ordered, rec_j, rec_d, n_seen = _EXTENSION.module.silhouette_forward(
+            tri, group, face_vertices.contiguous().long(), alpha, lists.contiguous(), sigma, H, W, tile, kernel_threads())
         ctx.save_for_backward(tri, group, alpha, ordered, mask, rec_j, rec_d, n_seen)
         ctx.dims = (sigma, H, W, tile)
         return mask
@@ -149,7 +148,7 @@ def rasterize_tiles_cpp(p: Projected, cam: Camera, bg: torch.Tensor, tile: int =
 
 
 def soft_silhouette_cpp(vertices, faces, face_group, alpha, cam: Camera, sigma: float, tile: int = 16) -> torch.Tensor:
-    tri, group, kept = _project_faces_kept(vertices, faces, face_group, cam)
+    tri, group, kept = _project_faces(vertices, faces, face_group, cam)
     if tri.shape[0] == 0:
         return torch.zeros(cam.height, cam.width)
     lists = face_tile_lists(tri, cam.width, cam.height, tile, CUTOFF * sigma)
@@ -164,15 +163,7 @@ SPLAT_TILE, SILHOUETTE_TILE = 8, 16
 def render_view_cpp(p: Projected, bg: torch.Tensor, vertices, faces, face_group, alpha, cam: Camera, sigma: float):
     """(rgb [H, W, C], alpha [H, W], mask [H, W]): rasterize_tiles_cpp and soft_silhouette_cpp of
     one view in one call (the same outputs; the tile lists are built in C++)."""
-    tri, group, kept = _project_faces_kept(vertices, faces, face_group, cam)
+    tri, group, kept = _project_faces(vertices, faces, face_group, cam)
     return _View.apply(p.means2d, p.conics, p.opacities, p.colours, p.radii, p.depths, bg, tri, group, kept, alpha,
                        float(sigma), CUTOFF * float(sigma), cam.height, cam.width, (SPLAT_TILE, SILHOUETTE_TILE))
 
-
-def _project_faces_kept(vertices, faces, face_group, cam: Camera):
-    """silhouette_torch._project_faces, with the faces it keeps ([F', 3] vertex indices: the
-    kernels find the edges that two faces share)."""
-    x = cam.to_camera(vertices)
-    uv = cam.project(x)
-    ok = (x.detach()[faces][..., 2] > cam.near).all(-1)
-    return uv[faces][ok], face_group[ok], faces[ok].contiguous()

@@ -21,11 +21,12 @@ CUTOFF = math.log(1e4)  # a_k < 1e-4 beyond CUTOFF * sigma
 
 
 def _project_faces(vertices: torch.Tensor, faces: torch.Tensor, face_group: torch.Tensor, cam: Camera):
+    """(projected triangles [F', 3, 2], their group [F'], their vertex indices [F', 3]): the faces
+    with no vertex behind the near plane."""
     x = cam.to_camera(vertices)
     uv = cam.project(x)
-    tri = uv[faces]  # [F, 3, 2]
-    ok = (x[faces][..., 2] > cam.near).all(-1)
-    return tri[ok], face_group[ok]
+    ok = (x.detach()[faces][..., 2] > cam.near).all(-1)
+    return uv[faces][ok], face_group[ok], faces[ok]
 
 
 def _signed_distance(pix: torch.Tensor, tri: torch.Tensor) -> torch.Tensor:
@@ -55,7 +56,7 @@ def _coverage(pix, tri, group, valid, alpha, sigma):
 
 def soft_silhouette_brute_force(vertices, faces, face_group, alpha, cam: Camera, sigma: float) -> torch.Tensor:
     """vertices [V, 3] world, faces [F, 3], face_group [F] (primitive index), alpha [G] -> mask [H, W]."""
-    tri, group = _project_faces(vertices, faces, face_group, cam)
+    tri, group, _ = _project_faces(vertices, faces, face_group, cam)
     pix = cam.pixel_centres().reshape(1, -1, 2)
     if tri.shape[0] == 0:
         return torch.zeros(cam.height, cam.width)
@@ -83,7 +84,7 @@ def face_tile_lists(tri: torch.Tensor, width: int, height: int, tile: int, grow:
 def soft_silhouette(vertices, faces, face_group, alpha, cam: Camera, sigma: float, tile: int = 16,
                     max_batch_elems: int = 2 ** 22) -> torch.Tensor:
     """Tile-binned soft silhouette; same inputs and output as the brute-force version."""
-    tri, group = _project_faces(vertices, faces, face_group, cam)
+    tri, group, _ = _project_faces(vertices, faces, face_group, cam)
     H, W = cam.height, cam.width
     tiles_x, tiles_y = math.ceil(W / tile), math.ceil(H / tile)
     if tri.shape[0] == 0:

@@ -216,29 +216,22 @@ struct Silhouette {
   float inv_sigma;
 };
 
-// A tile's faces in the order they are searched: by primitive (one segment each), and within one
-// by the distance of the face's box from the tile's centre. A pixel lies within R (half the tile's
-// diagonal) of the centre, so a face whose box is at least R + the best distance so far from the
-// centre cannot be nearer to the pixel, and neither can any face after it in its segment: the
-// search stops there. It finds the same nearest distance as a scan of every face (of two faces
-// exactly as near, the one searched first is kept).
+// A tile's faces grouped by primitive (one segment each; within one, by the distance of the
+// face's box from the tile's centre, which fixes the order the outline edges are collected in).
 struct Segment {
   int64_t group;
   int start, end;
 };
 
-void order_faces(const Silhouette& s, int64_t* list, int n, int t, int tiles_x, int tile,
-                 std::vector<float>& key, std::vector<Segment>& segments) {
+void order_faces(const Silhouette& s, int64_t* list, int n, int t, int tiles_x, int tile, std::vector<Segment>& segments) {
   const float cx = (t % tiles_x + 0.5f) * tile, cy = (t / tiles_x + 0.5f) * tile;
   std::vector<std::pair<std::pair<int64_t, float>, int64_t>> keyed(n);
   for (int j = 0; j < n; ++j)
     keyed[j] = {{s.group[list[j]], std::sqrt(box_distance2(s.tri + 6 * list[j], cx, cy))}, list[j]};
   std::sort(keyed.begin(), keyed.end());
-  key.resize(n);
   segments.clear();
   for (int j = 0; j < n; ++j) {
     list[j] = keyed[j].second;
-    key[j] = keyed[j].first.second;
     if (segments.empty() || segments.back().group != keyed[j].first.first) segments.push_back({keyed[j].first.first, j, j});
     segments.back().end = j + 1;
   }
@@ -261,9 +254,8 @@ struct Edge {
 
 void silhouette_tile_forward(const Silhouette& s, int64_t* list, int M, int t, int tiles_x, int tile, int H, int W,
                              float* out, int* rec_j, float* rec_d, int* n_seen) {
-  std::vector<float> key;
   std::vector<Segment> segments;
-  order_faces(s, list, list_length(list, M), t, tiles_x, tile, key, segments);
+  order_faces(s, list, list_length(list, M), t, tiles_x, tile, segments);
   const int x0 = (t % tiles_x) * tile, y0 = (t / tiles_x) * tile;
   const float cx = x0 + 0.5f * tile, cy = y0 + 0.5f * tile;
   const float R = 0.5f * std::sqrt(2.f) * tile * (1.f + 1e-6f);
@@ -466,11 +458,9 @@ std::vector<uint8_t> outline_edges(const float* tri, const int64_t* fv, const in
   return marks;
 }
 
-Silhouette silhouette_of(const torch::Tensor& tri, const torch::Tensor& group, const torch::Tensor& face_vertices,
-                         const torch::Tensor& alpha, double sigma, bool with_edges) {
-  Silhouette s{tri.data_ptr<float>(), alpha.data_ptr<float>(), group.data_ptr<int64_t>(), {}, (int)alpha.size(0), 1.f / (float)sigma};
-  if (with_edges) s.edges = outline_edges(s.tri, face_vertices.data_ptr<int64_t>(), s.group, tri.size(0));
-  return s;
+// without its outline edges (the backward pass needs none); outline_edges adds them for a forward pass
+Silhouette silhouette_of(const torch::Tensor& tri, const torch::Tensor& group, const torch::Tensor& alpha, double sigma) {
+  return {tri.data_ptr<float>(), alpha.data_ptr<float>(), group.data_ptr<int64_t>(), {}, (int)alpha.size(0), 1.f / (float)sigma};
 }
 }  // namespace
 
@@ -518,7 +508,8 @@ std::vector<torch::Tensor> splat_backward(torch::Tensor means2d, torch::Tensor c
 // -> mask [H,W], and for the backward pass: the lists in search order, rec_j, rec_d, n_seen
 std::vector<torch::Tensor> silhouette_forward(torch::Tensor tri, torch::Tensor group, torch::Tensor face_vertices, torch::Tensor alpha,
                                               torch::Tensor lists, double sigma, int64_t H, int64_t W, int64_t tile, int64_t n_threads) {
-  const Silhouette s = silhouette_of(tri, group, face_vertices, alpha, sigma, true);
+  Silhouette s = silhouette_of(tri, group, alpha, sigma);
+  s.edges = outline_edges(s.tri, face_vertices.data_ptr<int64_t>(), s.group, tri.size(0));
   auto ordered = lists.clone();
   const int n_tiles = ordered.size(0), M = ordered.size(1), tiles_x = (W + tile - 1) / tile;
   auto mask = torch::zeros({H, W});
@@ -538,7 +529,7 @@ std::vector<torch::Tensor> silhouette_backward(torch::Tensor tri, torch::Tensor 
                                                torch::Tensor lists, double sigma, torch::Tensor mask, torch::Tensor grad_mask,
                                                torch::Tensor rec_j, torch::Tensor rec_d, torch::Tensor n_seen,
                                                int64_t H, int64_t W, int64_t tile, int64_t n_threads) {
-  const Silhouette s = silhouette_of(tri, group, tri, alpha, sigma, false);
+  const Silhouette s = silhouette_of(tri, group, alpha, sigma);
   const int n_tiles = lists.size(0), M = lists.size(1), tiles_x = (W + tile - 1) / tile;
   const int64_t* L = lists.data_ptr<int64_t>();
   const float *mk = mask.data_ptr<float>(), *gm = grad_mask.data_ptr<float>(), *rd = rec_d.data_ptr<float>();
@@ -563,7 +554,7 @@ std::vector<torch::Tensor> view_forward(torch::Tensor means2d, torch::Tensor con
                                         torch::Tensor group, torch::Tensor face_vertices, torch::Tensor alpha, double sigma,
                                         double grow, int64_t H, int64_t W, int64_t tile_splat, int64_t tile_sil, int64_t n_threads) {
   const Splat s = splat_of(means2d, conics, opac, colours, bg);
-  Silhouette q = silhouette_of(tri, group, face_vertices, alpha, sigma, false);
+  Silhouette q = silhouette_of(tri, group, alpha, sigma);
   const int gx = (W + tile_splat - 1) / tile_splat, gy = (H + tile_splat - 1) / tile_splat;
   const int fx = (W + tile_sil - 1) / tile_sil, fy = (H + tile_sil - 1) / tile_sil;
   torch::Tensor glists, flists;
@@ -608,7 +599,7 @@ std::vector<torch::Tensor> view_backward(torch::Tensor means2d, torch::Tensor co
                                          torch::Tensor grad_mask, torch::Tensor rec_j, torch::Tensor rec_d, torch::Tensor n_seen,
                                          int64_t H, int64_t W, int64_t tile_splat, int64_t tile_sil, int64_t n_threads) {
   const Splat s = splat_of(means2d, conics, opac, colours, bg);
-  const Silhouette q = silhouette_of(tri, group, tri, alpha, sigma, false);
+  const Silhouette q = silhouette_of(tri, group, alpha, sigma);
   const int n_gtiles = glists.size(0), n_sil = flists.size(0), Mg = glists.size(1), Mf = flists.size(1);
   const int gx = (W + tile_splat - 1) / tile_splat, fx = (W + tile_sil - 1) / tile_sil;
   const int64_t *LG = glists.data_ptr<int64_t>(), *LF = flists.data_ptr<int64_t>();
